@@ -1,0 +1,293 @@
+"""The traders of a market as flat arrays (struct of arrays).
+
+A :class:`Population` is the parameter side of the model: for every trader ``i`` its kind
+(value investor or trend follower), capital ``c_i >= 0``, activity probability ``p_i`` in
+``[0, 1]`` and, for trend followers, its integer lag ``theta_i >= 1``; plus the market maker's
+liquidity ``lambda > 0``. Traders are indexed value investors first, then trend followers, as
+in the paper (section 2.3): index ``0 .. n_value-1`` are value investors, ``n_value .. N-1`` trend
+followers. ``docs/model.md`` gives the equations these parameters enter.
+
+:func:`build_population` turns the user's keywords (scalars, per-agent sequences, per-kind
+mappings, lag ranges) into a validated :class:`Population`. It is what
+:class:`market.FarmerModel` calls; the analysis package (Lyapunov exponents, critical points)
+takes the same object, so a model and its analysis never disagree about who is in the market.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Population", "build_population", "as_generator", "KIND_KEYS"]
+
+#: Keys accepted in a per-kind mapping, e.g. ``capital={"value": 0.1, "trend": 0.05}``.
+KIND_KEYS = {
+    "value": "value",
+    "value_investors": "value",
+    "vi": "value",
+    "trend": "trend",
+    "trend_followers": "trend",
+    "tf": "trend",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Population:
+    """Per-trader parameters of one market, value investors first.
+
+    Attributes
+    ----------
+    n_value, n_trend : int
+        Number of value investors and of trend followers.
+    capital : ndarray of float64, shape (N,)
+        Capital ``c_i`` of each trader.
+    activity : ndarray of float64, shape (N,)
+        Probability ``p_i`` that trader ``i`` is active at a step.
+    lag : ndarray of int64, shape (N,)
+        Lag ``theta_i`` of each trend follower; 0 for value investors.
+    liquidity : float
+        The market maker's liquidity ``lambda``.
+    """
+
+    n_value: int
+    n_trend: int
+    capital: np.ndarray
+    activity: np.ndarray
+    lag: np.ndarray
+    liquidity: float
+
+    def __post_init__(self):
+        for name in ("capital", "activity", "lag"):
+            getattr(self, name).setflags(write=False)
+
+    @property
+    def n(self) -> int:
+        """Total number of traders ``N = n_value + n_trend``."""
+        return self.n_value + self.n_trend
+
+    @property
+    def is_trend(self) -> np.ndarray:
+        """Boolean mask of the trend followers."""
+        mask = np.zeros(self.n, dtype=bool)
+        mask[self.n_value :] = True
+        return mask
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """Normalised capital ``alpha_i = c_i / lambda``."""
+        return self.capital / self.liquidity
+
+    @property
+    def max_lag(self) -> int:
+        """Largest trend-follower lag (0 when there are no trend followers)."""
+        return int(self.lag.max()) if self.n else 0
+
+    def __eq__(self, other):
+        if not isinstance(other, Population):
+            return NotImplemented
+        return (
+            self.n_value == other.n_value
+            and self.n_trend == other.n_trend
+            and self.liquidity == other.liquidity
+            and np.array_equal(self.capital, other.capital)
+            and np.array_equal(self.activity, other.activity)
+            and np.array_equal(self.lag, other.lag)
+        )
+
+    __hash__ = None
+
+    def __repr__(self):
+        def span(a):
+            if a.size == 0:
+                return "-"
+            lo, hi = a.min(), a.max()
+            return f"{lo:g}" if lo == hi else f"{lo:g}..{hi:g}"
+
+        vi, tf = slice(0, self.n_value), slice(self.n_value, self.n)
+        return (
+            f"Population(value_investors={self.n_value}, trend_followers={self.n_trend}, "
+            f"capital=[vi {span(self.capital[vi])}, tf {span(self.capital[tf])}], "
+            f"activity=[vi {span(self.activity[vi])}, tf {span(self.activity[tf])}], "
+            f"lag={span(self.lag[tf])}, liquidity={self.liquidity:g})"
+        )
+
+
+def as_generator(rng) -> np.random.Generator:
+    """Return ``rng`` as a ``numpy.random.Generator``: an int seed or a Generator, nothing else."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
+        if rng < 0:
+            raise ValueError(f"rng: seed must be a non-negative integer, got {rng!r}")
+        return np.random.default_rng(int(rng))
+    raise ValueError(
+        f"rng: expected an int seed or a numpy.random.Generator, got {rng!r} "
+        f"({type(rng).__name__})"
+    )
+
+
+def _count(name, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name}: expected a non-negative integer count, got {value!r}")
+    if value < 0:
+        raise ValueError(f"{name}: expected a non-negative integer count, got {value!r}")
+    return int(value)
+
+
+def _is_scalar(value) -> bool:
+    return isinstance(value, numbers.Real) or (isinstance(value, np.ndarray) and value.ndim == 0)
+
+
+def _float_array(name, value, n, allowed) -> np.ndarray:
+    """Expand a scalar or a length-``n`` sequence into a float array (no checks of range)."""
+    if _is_scalar(value) and not isinstance(value, bool):
+        return np.full(n, float(value))
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ValueError(f"{name}: expected {allowed}, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {allowed}, got {value!r}") from None
+    if arr.ndim != 1 or arr.shape[0] != n:
+        raise ValueError(
+            f"{name}: a per-agent sequence must have one entry per trader ({n}), "
+            f"got shape {arr.shape}"
+        )
+    return arr.copy()
+
+
+def _per_kind(name, value, n_value, n_trend, expand):
+    """Apply ``expand(label, value, n)`` to a whole-population value or to a per-kind mapping."""
+    if isinstance(value, Mapping):
+        parts = {}
+        for key, sub in value.items():
+            kind = KIND_KEYS.get(key) if isinstance(key, str) else None
+            if kind is None:
+                raise ValueError(
+                    f"{name}: unknown key {key!r} in per-kind mapping; use 'value' and 'trend'"
+                )
+            if kind in parts:
+                raise ValueError(f"{name}: kind {kind!r} given twice in {value!r}")
+            parts[kind] = sub
+        missing = [k for k, n in (("value", n_value), ("trend", n_trend)) if n and k not in parts]
+        if missing:
+            raise ValueError(f"{name}: per-kind mapping {value!r} has no entry for {missing}")
+        vi = expand(f"{name}['value']", parts["value"], n_value) if n_value else np.empty(0)
+        tf = expand(f"{name}['trend']", parts["trend"], n_trend) if n_trend else np.empty(0)
+        return np.concatenate([vi, tf])
+    return expand(name, value, n_value + n_trend)
+
+
+def _check_range(name, arr, lo, hi, what):
+    bad = ~np.isfinite(arr) | (arr < lo) | (arr > hi)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name}: expected {what}, got {arr[i]!r} (trader index {i})")
+
+
+def _lags(value, n_trend, rng) -> np.ndarray:
+    allowed = (
+        "an integer >= 1, a per-trend-follower sequence of integers, "
+        "or a (min, max) tuple drawn uniformly on the integers"
+    )
+    if isinstance(value, tuple) and len(value) == 2:
+        lo, hi = value
+        for v in (lo, hi):
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
+                raise ValueError(f"lag: range bounds must be integers >= 1, got {value!r}")
+        if lo > hi:
+            raise ValueError(f"lag: range (min, max) needs min <= max, got {value!r}")
+        return rng.integers(int(lo), int(hi) + 1, size=n_trend, dtype=np.int64)
+    if _is_scalar(value) and not isinstance(value, bool):
+        arr = np.full(n_trend, value, dtype=float)
+    elif isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, (str, bytes)):
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"lag: expected {allowed}, got {value!r}") from None
+        if arr.ndim != 1 or arr.shape[0] != n_trend:
+            raise ValueError(
+                f"lag: a per-agent sequence must have one entry per trend follower "
+                f"({n_trend}), got shape {arr.shape}"
+            )
+    else:
+        raise ValueError(f"lag: expected {allowed}, got {value!r}")
+    bad = ~np.isfinite(arr) | (arr < 1) | (arr != np.round(arr))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"lag: expected integers >= 1, got {arr[i]!r} (trend follower {i})")
+    return arr.astype(np.int64)
+
+
+def build_population(
+    value_investors: int = 0,
+    trend_followers: int = 0,
+    *,
+    capital=0.1,
+    activity=1.0,
+    lag=1,
+    liquidity: float = 1.0,
+    rng=None,
+) -> Population:
+    """Validate the model's trader keywords and return a :class:`Population`.
+
+    Parameters
+    ----------
+    value_investors, trend_followers : int
+        Counts (>= 0, not both 0).
+    capital : float, sequence or mapping
+        ``c_i >= 0``: one value for everyone, one per trader (value investors first), or a
+        mapping ``{"value": ..., "trend": ...}`` whose entries are a scalar or one value per
+        trader of that kind.
+    activity : float, sequence or mapping
+        ``p_i`` in ``[0, 1]``, given the same ways as ``capital``.
+    lag : int, sequence or tuple
+        Trend-follower lags ``theta_i >= 1``: one integer, one per trend follower, or a
+        ``(min, max)`` tuple drawn uniformly on ``min..max`` (both included) from ``rng``.
+        A tuple of two is always read as a range; give a list for two explicit lags.
+    liquidity : float
+        ``lambda > 0``.
+    rng : numpy.random.Generator, optional
+        Needed only when ``lag`` is a range: the lags are drawn from it with one call,
+        ``rng.integers(min, max + 1, size=trend_followers)``.
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter, the value given and what is allowed.
+    """
+    n_value = _count("value_investors", value_investors)
+    n_trend = _count("trend_followers", trend_followers)
+    if n_value + n_trend == 0:
+        raise ValueError(
+            "value_investors, trend_followers: the market needs at least one trader, got 0 and 0"
+        )
+
+    def floats(what):
+        return lambda label, v, n: _float_array(
+            label, v, n, f"{what}: a number, a per-agent sequence or a per-kind mapping"
+        )
+
+    cap = _per_kind("capital", capital, n_value, n_trend, floats("capital >= 0"))
+    _check_range("capital", cap, 0.0, math.inf, "a finite capital >= 0")
+    act = _per_kind("activity", activity, n_value, n_trend, floats("activity in [0, 1]"))
+    _check_range("activity", act, 0.0, 1.0, "an activity probability in [0, 1]")
+
+    if isinstance(lag, Mapping):
+        raise ValueError("lag: only trend followers have a lag; give it without a per-kind mapping")
+    if isinstance(lag, tuple) and len(lag) == 2 and n_trend and rng is None:
+        raise ValueError("rng: a lag range needs a generator to draw the lags from")
+    lags = np.zeros(n_value + n_trend, dtype=np.int64)
+    if n_trend:
+        lags[n_value:] = _lags(lag, n_trend, rng)
+
+    if isinstance(liquidity, bool) or not isinstance(liquidity, numbers.Real):
+        raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}")
+    if not (math.isfinite(liquidity) and liquidity > 0):
+        raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}")
+
+    return Population(n_value, n_trend, cap, act, lags, float(liquidity))

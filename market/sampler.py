@@ -1,0 +1,126 @@
+"""Which traders are active at a step: a sampler whose cost grows with the active count.
+
+Each trader ``i`` is active at each step with probability ``p_i``, independently of everyone
+and of every other step (``docs/model.md``, step 1). Flipping N coins per step would cost O(N);
+this sampler costs O(number of active traders + number of bins) and draws exactly the same law.
+
+How (the plan is fixed when the sampler is built, from the activities alone)
+----------------------------------------------------------------------------
+Traders with ``p_i = 0`` are never active and never looked at. The rest are split into *bins*:
+
+* one bin of the traders with ``p_i = 1``: all active, no random number drawn;
+* if at most :data:`MAX_EXACT_BINS` distinct activities lie in ``(0, 1)``, one bin per distinct
+  value; otherwise one bin per octave ``[2**-(k+1), 2**-k)``.
+
+Bins are visited in order of decreasing activity, their members in increasing trader index;
+this is also the order in which orders are summed. In a bin whose largest activity is ``q``,
+candidates are found by geometric skipping: the gap to the next candidate is
+``floor(E / c)`` with ``E = rng.standard_exponential()`` and ``c = -log1p(-q)``, since
+``P(floor(E / c) >= k) = exp(-k c) = (1 - q)**k``. The first gap that runs past the end of the
+bin ends it (so a bin with K candidates costs K + 1 exponential draws). A candidate whose own
+``p_i < q`` is then kept if ``rng.random() < p_i / q`` (thinning), drawn right after its gap;
+in a one-value bin no uniform is drawn.
+
+The compiled twin :func:`market._compiled.sample_active` draws the same numbers in the same
+order from the same generator, so both give identical active sets and leave the generator in
+the same state; ``tests/market/test_sampler.py`` checks both that and the activation
+frequencies.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["ActivationSampler", "MAX_EXACT_BINS", "ALWAYS"]
+
+#: Up to this many distinct activities in (0, 1), each gets its own bin (no thinning draws).
+MAX_EXACT_BINS = 16
+
+#: Rate stored for the bin of always-active traders (no draws).
+ALWAYS = -1.0
+
+
+class ActivationSampler:
+    """Draws the set of active traders of one step.
+
+    Parameters
+    ----------
+    activity : array_like of float
+        ``p_i`` in ``[0, 1]`` for every trader (checked by the caller).
+
+    Attributes
+    ----------
+    members : ndarray of int64
+        Trader indices, bin after bin, increasing within a bin.
+    bin_ptr : ndarray of int64, shape (n_bins + 1,)
+        Bin ``b`` holds ``members[bin_ptr[b]:bin_ptr[b+1]]``.
+    bin_rate : ndarray of float64
+        ``c = -log1p(-q)`` of each bin (``q`` its largest activity); :data:`ALWAYS` for ``q = 1``.
+    accept : ndarray of float64
+        ``p_i / q`` for each member (1.0 where no thinning draw is made).
+    """
+
+    def __init__(self, activity):
+        p = np.asarray(activity, dtype=np.float64)
+        idx = np.flatnonzero(p > 0)
+        always = idx[p[idx] == 1.0]
+        rest = idx[p[idx] < 1.0]
+        groups = [always] if always.size else []
+        rates = [ALWAYS] if always.size else []
+        if rest.size:
+            values = np.unique(p[rest])
+            if values.size <= MAX_EXACT_BINS:
+                keys = p[rest]  # one bin per distinct value
+            else:
+                keys = np.frexp(p[rest])[1]  # p in [2**(e-1), 2**e): the octave's exponent e
+            for key in np.unique(keys)[::-1]:
+                members = rest[keys == key]
+                groups.append(members)
+                rates.append(-math.log1p(-float(p[members].max())))
+        self.members = (
+            np.concatenate(groups).astype(np.int64) if groups else np.empty(0, dtype=np.int64)
+        )
+        self.bin_ptr = np.zeros(len(groups) + 1, dtype=np.int64)
+        self.bin_ptr[1:] = np.cumsum([g.size for g in groups])
+        self.bin_rate = np.asarray(rates, dtype=np.float64)
+        accept = np.ones(self.members.size)
+        for b, g in enumerate(groups):
+            q = p[g].max()
+            lo = self.bin_ptr[b]
+            accept[lo : lo + g.size] = np.where(p[g] == q, 1.0, p[g] / q)
+        self.accept = accept
+        self.n_traders = p.size
+
+    @property
+    def n_bins(self) -> int:
+        return self.bin_rate.size
+
+    def draw(self, rng: np.random.Generator, out: np.ndarray) -> int:
+        """Write the active trader indices of one step into ``out``; return how many.
+
+        ``out`` must hold at least ``len(members)`` entries. This is the reference (pure
+        Python) implementation; see the module docstring for the exact draws.
+        """
+        members, ptr, rates, accept = self.members, self.bin_ptr, self.bin_rate, self.accept
+        k = 0
+        for b in range(rates.size):
+            lo, hi = int(ptr[b]), int(ptr[b + 1])
+            c = rates[b]
+            if c == ALWAYS:
+                out[k : k + hi - lo] = members[lo:hi]
+                k += hi - lo
+                continue
+            pos = lo - 1
+            while True:
+                skip = rng.standard_exponential() / c
+                if skip >= hi - 1 - pos:
+                    break
+                pos += 1 + int(skip)
+                a = accept[pos]
+                if a < 1.0 and not rng.random() < a:
+                    continue
+                out[k] = members[pos]
+                k += 1
+        return k
