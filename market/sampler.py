@@ -15,8 +15,9 @@ Traders with ``p_i = 0`` are never active and never looked at. The rest are spli
 Bins are visited in order of decreasing activity, their members in increasing trader index;
 this is also the order in which orders are summed. In a bin whose largest activity is ``q``,
 candidates are found by geometric skipping: the gap to the next candidate is
-``floor(E / c)`` with ``E = rng.standard_exponential()`` and ``c = -log1p(-q)``, since
-``P(floor(E / c) >= k) = exp(-k c) = (1 - q)**k``. The first gap that runs past the end of the
+``floor(E * s)`` with ``E = rng.standard_exponential()`` and ``s = -1 / log1p(-q)``, since
+``P(floor(E * s) >= k) = exp(-k / s) = (1 - q)**k`` (a product, not a quotient, because it
+is on the hot path; the two differ only by the rounding of ``s``). The first gap that runs past the end of the
 bin ends it (so a bin with K candidates costs K + 1 exponential draws). A candidate whose own
 ``p_i < q`` is then kept if ``rng.random() < p_i / q`` (thinning), drawn right after its gap;
 in a one-value bin no uniform is drawn.
@@ -57,7 +58,8 @@ class ActivationSampler:
     bin_ptr : ndarray of int64, shape (n_bins + 1,)
         Bin ``b`` holds ``members[bin_ptr[b]:bin_ptr[b+1]]``.
     bin_rate : ndarray of float64
-        ``c = -log1p(-q)`` of each bin (``q`` its largest activity); :data:`ALWAYS` for ``q = 1``.
+        ``s = -1 / log1p(-q)`` of each bin (``q`` its largest activity, so ``s`` is the mean gap
+        scale); :data:`ALWAYS` for ``q = 1``.
     accept : ndarray of float64
         ``p_i / q`` for each member (1.0 where no thinning draw is made).
     """
@@ -78,7 +80,7 @@ class ActivationSampler:
             for key in np.unique(keys)[::-1]:
                 members = rest[keys == key]
                 groups.append(members)
-                rates.append(-math.log1p(-float(p[members].max())))
+                rates.append(-1.0 / math.log1p(-float(p[members].max())))
         self.members = (
             np.concatenate(groups).astype(np.int64) if groups else np.empty(0, dtype=np.int64)
         )
@@ -114,7 +116,7 @@ class ActivationSampler:
                 continue
             pos = lo - 1
             while True:
-                skip = rng.standard_exponential() / c
+                skip = rng.standard_exponential() * c
                 if skip >= hi - 1 - pos:
                     break
                 pos += 1 + int(skip)

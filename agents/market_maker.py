@@ -1,0 +1,72 @@
+"""The market maker: sums the step's orders and applies the price impact function.
+
+Farmer's market impact function (paper eq. 1, ``docs/model.md`` step 3)::
+
+    p_{n+1} = p_n + (1 / lambda) * sum_i omega_i + xi_{n+1},   xi ~ N(0, sigma_xi^2)
+
+The market maker takes the other side of every order, so its inventory is minus the sum of the
+traders' holdings.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import mesa
+
+__all__ = ["MarketMaker"]
+
+
+class MarketMaker(mesa.Agent):
+    """One per model: liquidity ``lambda > 0`` and price noise ``sigma_xi >= 0``.
+
+    Attributes
+    ----------
+    net_order : float
+        The net order flow of the last step.
+    inventory : float
+        Minus the sum of all filled orders.
+    """
+
+    def __init__(self, model, liquidity: float, price_noise: float = 0.0):
+        super().__init__(model)
+        if isinstance(liquidity, bool) or not isinstance(liquidity, numbers.Real) or not (
+            math.isfinite(liquidity) and liquidity > 0
+        ):
+            raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}")
+        if isinstance(price_noise, bool) or not isinstance(price_noise, numbers.Real) or not (
+            math.isfinite(price_noise) and price_noise >= 0
+        ):
+            raise ValueError(f"price_noise: expected a finite sigma_xi >= 0, got {price_noise!r}")
+        self.liquidity = float(liquidity)
+        self.price_noise = float(price_noise)
+        self.net_order = 0.0
+        self.inventory = 0.0
+        self.last_noise = 0.0
+
+    @staticmethod
+    def net(orders) -> float:
+        """Sum the orders one by one in the order given (the fixed summation order)."""
+        total = 0.0
+        for omega in orders:
+            total += omega
+        return total
+
+    def impact(self, net_order: float, rng) -> float:
+        """Return ``r_{n+1} = net_order / lambda + xi_{n+1}`` and book the net order.
+
+        Draws ``xi`` (one ``rng.standard_normal()``) only when ``price_noise > 0``.
+        """
+        xi = self.price_noise * rng.standard_normal() if self.price_noise > 0 else 0.0
+        self.net_order = net_order
+        self.inventory -= net_order
+        self.last_noise = xi
+        return net_order / self.liquidity + xi
+
+    def __repr__(self):
+        return (
+            f"MarketMaker(id={self.unique_id}, liquidity={self.liquidity:g}, "
+            f"price_noise={self.price_noise:g}, net_order={self.net_order:.6g}, "
+            f"inventory={self.inventory:.6g})"
+        )

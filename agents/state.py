@@ -1,0 +1,53 @@
+"""What a trader sees when it decides: the market's state at time n (``docs/model.md``).
+
+Orders for the step n -> n+1 use information up to time n only: the last return ``r_n``, the
+last value increment ``eta_n`` and past returns ``r_{n - theta}`` (0 before the first step).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["MarketState"]
+
+
+class MarketState:
+    """Read-only view of the market at time ``n``, handed to :meth:`Trader.order_rule`.
+
+    Parameters
+    ----------
+    step : int
+        ``n``, the number of steps done so far.
+    price, value : float
+        Log price ``p_n`` and log fundamental value ``v_n``.
+    ret, value_increment : float
+        ``r_n = p_n - p_{n-1}`` and ``eta_n = v_n - v_{n-1}`` (both 0 at n = 0).
+    returns : ndarray
+        Returns ``r_1 .. r_n`` (entry ``j`` is ``r_{j+1}``); read by :meth:`past_return`.
+    """
+
+    __slots__ = ("step", "price", "value", "ret", "value_increment", "_returns")
+
+    def __init__(self, step, price, value, ret, value_increment, returns: np.ndarray):
+        self.step = step
+        self.price = price
+        self.value = value
+        self.ret = ret
+        self.value_increment = value_increment
+        self._returns = returns
+
+    @property
+    def mispricing(self) -> float:
+        """``m_n = p_n - v_n``."""
+        return self.price - self.value
+
+    def past_return(self, lag: int) -> float:
+        """``r_{n - lag}``, or 0.0 when ``n - lag < 1`` (before the first step)."""
+        j = self.step - lag
+        return float(self._returns[j - 1]) if j >= 1 else 0.0
+
+    def __repr__(self):
+        return (
+            f"MarketState(step={self.step}, price={self.price:.6g}, value={self.value:.6g}, "
+            f"ret={self.ret:.6g}, value_increment={self.value_increment:.6g})"
+        )
