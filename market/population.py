@@ -186,7 +186,7 @@ def _check_range(name, arr, lo, hi, what):
     bad = ~np.isfinite(arr) | (arr < lo) | (arr > hi)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{name}: expected {what}, got {arr[i]!r} (trader index {i})")
+        raise ValueError(f"{name}: expected {what}, got {float(arr[i])!r} (trader index {i})")
 
 
 def _lags(value, n_trend, rng) -> np.ndarray:
@@ -219,7 +219,7 @@ def _lags(value, n_trend, rng) -> np.ndarray:
     bad = ~np.isfinite(arr) | (arr < 1) | (arr != np.round(arr))
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"lag: expected integers >= 1, got {arr[i]!r} (trend follower {i})")
+        raise ValueError(f"lag: expected integers >= 1, got {float(arr[i])!r} (trend follower {i})")
     return arr.astype(np.int64)
 
 

@@ -1,0 +1,199 @@
+"""Engine benchmark: plain Mesa model vs the agent engine vs the compiled engine.
+
+Each measurement runs in its own fresh Python process (``python -m benchmarks.bench_engine
+--child ...``), so that peak memory (``ru_maxrss``) belongs to that configuration alone and the
+compiled engine's start-up shows what a new process pays: the first child compiles into an
+empty numba cache (compile time), later children load it (cache reuse).
+
+Populations: half value investors, half trend followers with lags uniform on 1..100, activity
+p = 0.01, lambda = 1, sigma_eta = 0.1: the paper's critical population, c = 0.08 at N = 10^4.
+At other N the same capital makes the market explode (N = 10^5) or go quiet, so c is scaled
+to keep it near the edge and finite over the benchmark's runs (checked with seed 1):
+``c = 0.08 (10^4/N)^(1/2)`` for N <= 10^4 (this keeps the variance of the active value-minus-
+trend capital, N p c^2, at the paper's value) and ``c = 0.08 (10^4/N)^(3/4)`` above. Should a
+run still diverge, the child builds a new market with the next seed and carries on timing;
+the row counts such restarts. The cost of a step depends on the number of active traders, not
+on the values they trade.
+
+Timings are medians over ``repeats`` consecutive runs of the same market in one process; the
+machine is shared, so compare the rows of one table, not tables of different days.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+PAPER_N = 10_000
+PAPER_C = 0.08
+ACTIVITY = 0.01
+
+# (implementation, traders, steps per timed repeat)
+FULL = [
+    ("plain_mesa", 1_000, 300), ("plain_mesa", 10_000, 40), ("plain_mesa", 100_000, 4),
+    ("agents", 1_000, 20_000), ("agents", 10_000, 3_000), ("agents", 100_000, 300),
+    ("compiled", 1_000, 2_000_000), ("compiled", 10_000, 1_000_000),
+    ("compiled", 100_000, 100_000), ("compiled", 1_000_000, 10_000),
+]
+QUICK = [
+    ("plain_mesa", 1_000, 30), ("plain_mesa", 10_000, 4),
+    ("agents", 1_000, 1_000), ("agents", 10_000, 200),
+    ("compiled", 1_000, 100_000), ("compiled", 10_000, 50_000),
+]
+
+
+def capital_for(n_traders: int) -> float:
+    ratio = PAPER_N / n_traders
+    return PAPER_C * (ratio**0.5 if n_traders <= PAPER_N else ratio**0.75)
+
+
+def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
+    """Build one market, time ``repeats`` runs of ``steps`` steps, report as a dict."""
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    restarts = []
+    t0 = time.perf_counter()
+    c = capital_for(n_traders)
+    if impl == "plain_mesa":
+        from benchmarks.plain_mesa import make
+
+        model = make(n_traders, c, ACTIVITY, seed=1)
+        build = time.perf_counter() - t0
+
+        def advance(k):
+            for _ in range(k):
+                model.step()
+        first = 0.0
+    else:
+        from market import FarmerModel, MarketDivergence
+
+        def new(seed):
+            return FarmerModel(n_traders // 2, n_traders - n_traders // 2, capital=c,
+                               activity=ACTIVITY, lag=(1, 100), rng=seed)
+
+        model = new(1)
+        build = time.perf_counter() - t0
+
+        def advance(k):
+            nonlocal model
+            while k > 0:
+                before = model.steps
+                try:
+                    model.run(k, engine=impl, progress=False)
+                    k = 0
+                except MarketDivergence:
+                    k -= model.steps - before
+                    restarts.append(model.steps)
+                    model = new(1 + len(restarts))
+
+        t1 = time.perf_counter()
+        advance(1)  # the compiled engine compiles or loads its cache here
+        first = time.perf_counter() - t1
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        advance(steps)
+        times.append(time.perf_counter() - t)
+    med = statistics.median(times)
+    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {
+        "impl": impl, "traders": n_traders, "capital": c, "activity": ACTIVITY,
+        "steps_per_repeat": steps, "repeats": repeats,
+        "us_per_step": med / steps * 1e6,
+        "trader_steps_per_s": n_traders * steps / med,
+        "build_s": build, "first_step_s": first,
+        "peak_rss_mb": rss1 / 1024, "rss_growth_mb": (rss1 - rss0) / 1024,
+        "restarts": len(restarts),
+    }
+
+
+def _spawn(impl, n_traders, steps, repeats, cache_dir) -> dict:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    cmd = [sys.executable, "-m", "benchmarks.bench_engine", "--child", impl, str(n_traders),
+           str(steps), str(repeats)]
+    done = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"benchmark child {impl} N={n_traders} failed:\n{done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
+    """Run every configuration side by side; return rows, compile times and ratios."""
+    plan = QUICK if quick else FULL
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="farmer-numba-cache-") as cache:
+        # A cold process compiles into the empty cache; the next one reuses it.
+        cold = _spawn("compiled", 1_000, 10, 1, cache)
+        warm = _spawn("compiled", 1_000, 10, 1, cache)
+        for impl, n, steps in plan:
+            row = _spawn(impl, n, steps, repeats, cache)
+            rows.append(row)
+            if echo:
+                print(f"  {impl:<10} N={n:>9,}  {row['us_per_step']:>12.3f} us/step", flush=True)
+    by = {(r["impl"], r["traders"]): r for r in rows}
+    ratios = []
+    for n in sorted({r["traders"] for r in rows}):
+        base = by.get(("plain_mesa", n))
+        if base is None:
+            continue
+        for impl in ("agents", "compiled"):
+            other = by.get((impl, n))
+            if other is not None:
+                ratios.append({"traders": n, "impl": impl,
+                               "speedup_vs_plain_mesa": base["us_per_step"] / other["us_per_step"]})
+    result = {
+        "rows": rows,
+        "compile": {"cold_first_step_s": cold["first_step_s"],
+                    "cached_first_step_s": warm["first_step_s"]},
+        "speedups": ratios,
+        "targets": {
+            "compiled_us_per_step_at_1e4": 1.0,
+            "compiled_speedup_vs_plain_mesa_at_1e4": 2000,
+            "agents_speedup_vs_plain_mesa": 10,
+        },
+    }
+    if echo:
+        print_table(result)
+    return result
+
+
+def print_table(result: dict) -> None:
+    print()
+    print(f"{'engine':<11}{'traders':>10}{'us/step':>13}{'trader-steps/s':>16}"
+          f"{'peak RSS MB':>13}{'build s':>9}")
+    for r in result["rows"]:
+        print(f"{r['impl']:<11}{r['traders']:>10,}{r['us_per_step']:>13.3f}"
+              f"{r['trader_steps_per_s']:>16.3e}{r['peak_rss_mb']:>13.1f}{r['build_s']:>9.2f}")
+    c = result["compile"]
+    print(f"\ncompiled engine, first step in a new process: {c['cold_first_step_s']:.2f} s with "
+          f"an empty numba cache, {c['cached_first_step_s']:.2f} s reusing it")
+    for s in result["speedups"]:
+        print(f"{s['impl']:>9} engine at N={s['traders']:,}: "
+              f"{s['speedup_vs_plain_mesa']:,.0f}x faster per step than the plain Mesa model")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--child", nargs=4, metavar=("IMPL", "N", "STEPS", "REPEATS"))
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    if args.child:
+        impl, n, steps, repeats = args.child
+        print(json.dumps(_child(impl, int(n), int(steps), int(repeats))))
+        return
+    result = run(quick=args.quick, repeats=args.repeats, echo=not args.json)
+    if args.json:
+        print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

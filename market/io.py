@@ -1,0 +1,108 @@
+"""Writing results: atomic files, run summaries and the versions that produced them.
+
+Every file is written to a temporary file in the target folder and then renamed over the final
+name (``os.replace`` is atomic on POSIX and Windows), so an interrupted run never leaves a
+half-written file under a final name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import platform
+import tempfile
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["atomic_write", "write_text", "write_json", "write_frame", "versions", "to_jsonable",
+           "return_statistics"]
+
+
+@contextlib.contextmanager
+def atomic_write(path, mode: str = "w"):
+    """Open a temporary file beside ``path``; on success rename it to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as handle:
+            yield handle
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_text(path, text: str) -> Path:
+    with atomic_write(path) as handle:
+        handle.write(text)
+    return Path(path)
+
+
+def to_jsonable(obj):
+    """Plain-JSON version of ``obj``: numpy scalars and arrays, NaN/inf as None, paths as str."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [to_jsonable(v) for v in obj.tolist()]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(path, data) -> Path:
+    return write_text(path, json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+def write_frame(path, frame) -> Path:
+    with atomic_write(path) as handle:
+        frame.to_csv(handle)
+    return Path(path)
+
+
+def versions() -> dict:
+    """Versions of Python, this package and the libraries whose numbers it reports."""
+    out = {"python": platform.python_version()}
+    for dist in ("farmer-abm", "mesa", "numpy", "numba", "scipy", "pandas", "matplotlib"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def return_statistics(r) -> dict:
+    """Basic statistics of a return series (finite values only), for run summaries."""
+    r = np.asarray(r, dtype=np.float64)
+    r = r[np.isfinite(r)]
+    n = int(r.size)
+    if n == 0:
+        return {"n": 0}
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        mean = r.mean()
+        d = r - mean
+        var = np.mean(d * d)
+        out = {"n": n, "mean": float(mean), "std": float(np.sqrt(var)), "min": float(r.min()),
+               "max": float(r.max())}
+        if n > 2 and var > 0:
+            out["skewness"] = float(np.mean(d**3) / var**1.5)
+            out["excess_kurtosis"] = float(np.mean(d**4) / var**2 - 3.0)
+            out["acf_lag1"] = float(np.mean(d[1:] * d[:-1]) / var)
+            a = np.abs(r) - np.abs(r).mean()
+            va = np.mean(a * a)
+            out["abs_acf_lag1"] = float(np.mean(a[1:] * a[:-1]) / va) if va > 0 else None
+    return out
