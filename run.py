@@ -54,15 +54,21 @@ def _typed(convert, what):
     return parse
 
 
-SCENARIOS = {
+JOBS = {
+    "paper": "every scenario below into one folder, plus REPORT.md (the main job)",
+    "kesten": "moments M^(1..4), E[alpha_n^k], intervals I_{k,k+1} and Kesten's mu",
+    "value-investors": "figure 1: value investors only, Hill plots against Kesten's mu",
+    "critical": "figures 2-4: the critical population: series, ACF, delta_1, tails, lambda_1",
+    "always-active": "the same population trading at every step: random-walk mispricing?",
+    "lyapunov": "largest Lyapunov exponent against capital and activity, critical point",
     "simulate": "one model run from command-line parameters: series.csv and summary.json",
     "bench": "benchmarks: plain Mesa model vs agent engine vs compiled engine, and the analysis",
 }
 
 
 def cmd_list(args) -> int:
-    width = max(map(len, SCENARIOS))
-    for name, text in SCENARIOS.items():
+    width = max(map(len, JOBS))
+    for name, text in JOBS.items():
         print(f"{name:<{width}}  {text}")
     return 0
 
@@ -87,6 +93,27 @@ def cmd_simulate(args) -> int:
     if summary["diverged"] is not None:
         print(f"{args.prog}: {summary['diverged']['message']}", file=sys.stderr)
         return EXIT_DIVERGED
+    return 0
+
+
+def cmd_scenario(args) -> int:
+    from market import scenarios
+
+    out = args.out if args.out is not None else f"results/{args.scenario}"
+    kwargs = {"out": out, "quiet": args.quiet}
+    if args.scenario == "kesten":
+        kwargs.update(n=args.n, p=args.p, alpha=args.alpha)
+    for size in ("steps", "seeds"):
+        if getattr(args, size, None) is not None:
+            kwargs[size] = getattr(args, size)
+    func = scenarios.paper if args.scenario == "paper" else scenarios.SCENARIOS[args.scenario][0]
+    summary = func(**kwargs)
+    if args.json:
+        from market.io import to_jsonable
+
+        print(json.dumps(to_jsonable(summary), indent=2))
+    else:
+        print(f"wrote {out}/" + ("REPORT.md" if args.scenario == "paper" else "summary.json"))
     return 0
 
 
@@ -119,7 +146,35 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("list", help="list the jobs and scenarios").set_defaults(func=cmd_list)
 
-    sim = sub.add_parser("simulate", help=SCENARIOS["simulate"])
+    def scenario(name, func, sizes=("steps", "seeds"), extra=None):
+        sp = sub.add_parser(name, help=JOBS[name])
+        if "steps" in sizes:
+            sp.add_argument("--steps", type=_typed(int, "steps"), default=None,
+                            help="run length (default: the scenario's own)")
+        if "seeds" in sizes:
+            sp.add_argument("--seeds", type=_typed(int, "seeds"), default=None,
+                            help="independent seeds (default: the scenario's own)")
+        if extra:
+            extra(sp)
+        sp.add_argument("--out", default=None, help=f"output folder (default results/{name})")
+        sp.add_argument("--json", action="store_true", help="print summary.json to stdout")
+        sp.add_argument("--quiet", action="store_true", help="no progress bars")
+        sp.set_defaults(func=func, scenario=name)
+        return sp
+
+    def kesten_args(sp):
+        sp.add_argument("--n", type=_typed(int, "N"), default=1000, help="traders N")
+        sp.add_argument("--p", type=_typed(float, "p"), default=9.5e-3, help="activity p")
+        sp.add_argument("--alpha", type=_typed(float, "alpha"), default=0.1, help="c / lambda")
+
+    scenario("paper", cmd_scenario)
+    scenario("kesten", cmd_scenario, sizes=(), extra=kesten_args)
+    scenario("value-investors", cmd_scenario)
+    scenario("critical", cmd_scenario)
+    scenario("always-active", cmd_scenario, sizes=("steps",))
+    scenario("lyapunov", cmd_scenario, sizes=("steps",))
+
+    sim = sub.add_parser("simulate", help=JOBS["simulate"])
     sim.add_argument("--value-investors", type=_typed(int, "count"), default=1000)
     sim.add_argument("--trend-followers", type=_typed(int, "count"), default=0)
     sim.add_argument("--capital", type=_typed(_number_or_kinds, "capital"), default=0.1,
@@ -140,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=cmd_simulate)
 
-    bench = sub.add_parser("bench", help=SCENARIOS["bench"])
+    bench = sub.add_parser("bench", help=JOBS["bench"])
     bench.add_argument("--quick", action="store_true", help="small sizes, for a smoke check")
     bench.add_argument("--repeats", type=_typed(int, "repeats"), default=3)
     bench.add_argument("--json", action="store_true", help="print the results as JSON")

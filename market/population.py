@@ -251,7 +251,7 @@ def build_population(
         A tuple of two is always read as a range; give a list for two explicit lags.
     liquidity : float
         ``lambda > 0``.
-    rng : numpy.random.Generator, optional
+    rng : int or numpy.random.Generator, optional
         Needed only when ``lag`` is a range: the lags are drawn from it with one call,
         ``rng.integers(min, max + 1, size=trend_followers)``.
 
@@ -283,7 +283,7 @@ def build_population(
         raise ValueError("rng: a lag range needs a generator to draw the lags from")
     lags = np.zeros(n_value + n_trend, dtype=np.int64)
     if n_trend:
-        lags[n_value:] = _lags(lag, n_trend, rng)
+        lags[n_value:] = _lags(lag, n_trend, None if rng is None else as_generator(rng))
 
     if isinstance(liquidity, bool) or not isinstance(liquidity, numbers.Real):
         raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}")

@@ -1,0 +1,136 @@
+"""Unit-root and variance-ratio checks: is a series a random walk or stationary?
+
+Used for the paper's claim (section 2.5) that with every trader always active the mispricing
+``m_n`` is a random walk while the returns are stationary.
+
+* :func:`adf_test`: the augmented Dickey-Fuller regression with a constant,
+  ``Delta x_t = a + b x_{t-1} + sum_{j=1}^{L} c_j Delta x_{t-j} + e_t``; the statistic is the
+  t-ratio of ``b``. Under a unit root it follows the Dickey-Fuller law, whose asymptotic 1%, 5%
+  and 10% critical values with a constant are -3.43, -2.86 and -2.57 (Fuller 1976; MacKinnon
+  2010). Rejecting (statistic below the critical value) means stationarity.
+* :func:`variance_ratio`: Lo and MacKinlay's (1988) ``VR(h) = Var(x_{t+h} - x_t) /
+  (h Var(x_{t+1} - x_t))`` with its heteroskedasticity-naive z-score; ``VR(h) -> 0`` for a
+  stationary series and stays away from 0 (near the ratio of long-run to short-run variance of
+  the increments) for an integrated one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._results import Result
+
+__all__ = ["ADFResult", "adf_test", "VarianceRatioResult", "variance_ratio"]
+
+#: Asymptotic critical values of the Dickey-Fuller t-ratio, regression with a constant.
+DF_CRITICAL = {"1%": -3.43, "5%": -2.86, "10%": -2.57}
+
+
+def _series(x, name="x", min_size=20) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 1 or x.size < min_size:
+        raise ValueError(f"{name}: expected a 1-d series of at least {min_size} points, got shape {x.shape}")
+    if not np.isfinite(x).all():
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    if np.ptp(x) == 0:
+        raise ValueError(f"{name}: the series is constant")
+    return x
+
+
+@dataclass(frozen=True)
+class ADFResult(Result):
+    """Augmented Dickey-Fuller test (constant, no trend)."""
+
+    statistic: float
+    coefficient: float
+    lags: int
+    nobs: int
+    critical_values: dict
+
+    @property
+    def stationary(self) -> bool:
+        """True when the unit root is rejected at 5%."""
+        return self.statistic < self.critical_values["5%"]
+
+    def summary(self) -> str:
+        verdict = "unit root rejected at 5% (stationary)" if self.stationary else \
+            "unit root not rejected at 5% (consistent with a random walk)"
+        return (f"ADF t = {self.statistic:.3f} (b = {self.coefficient:.3g}, lags {self.lags}, "
+                f"n = {self.nobs}); 5% critical value {self.critical_values['5%']}: {verdict}")
+
+
+def adf_test(x, lags: int | None = None) -> ADFResult:
+    """Augmented Dickey-Fuller test of a unit root in ``x`` (regression with a constant).
+
+    Parameters
+    ----------
+    x : array_like
+        The series.
+    lags : int, optional
+        Lagged differences ``L``; default ``floor(12 (n/100)^(1/4))`` (Schwert's rule).
+    """
+    x = _series(x)
+    n = x.size
+    if lags is None:
+        lags = int(12 * (n / 100) ** 0.25)
+    if not isinstance(lags, (int, np.integer)) or lags < 0 or lags > n // 4:
+        raise ValueError(f"lags: expected an integer in [0, {n // 4}], got {lags!r}")
+    dx = np.diff(x)
+    y = dx[lags:]
+    cols = [np.ones_like(y), x[lags:-1]]
+    for j in range(1, lags + 1):
+        cols.append(dx[lags - j : -j])
+    X = np.column_stack(cols)
+    coef, _, rank, _ = np.linalg.lstsq(X, y, rcond=None)
+    if rank < X.shape[1]:
+        raise ValueError("x: the ADF regression is singular (too little variation)")
+    resid = y - X @ coef
+    dof = y.size - X.shape[1]
+    s2 = float(resid @ resid) / dof
+    cov = s2 * np.linalg.inv(X.T @ X)
+    t = float(coef[1] / math.sqrt(cov[1, 1]))
+    return ADFResult(t, float(coef[1]), int(lags), int(y.size), dict(DF_CRITICAL))
+
+
+@dataclass(frozen=True)
+class VarianceRatioResult(Result):
+    """Lo-MacKinlay variance ratios at several horizons."""
+
+    horizons: np.ndarray
+    ratio: np.ndarray
+    z: np.ndarray
+    n: int
+
+    def summary(self) -> str:
+        parts = ", ".join(f"VR({h}) = {v:.3f}" for h, v in zip(self.horizons, self.ratio))
+        return f"variance ratios of the increments (n = {self.n}): {parts}"
+
+    def plot(self, ax=None):
+        from ._results import new_axes
+
+        ax = new_axes(ax)
+        ax.semilogx(self.horizons, self.ratio, "o-", label="VR(h)")
+        ax.axhline(1.0, color="0.5", lw=0.8, ls="--", label="uncorrelated increments")
+        ax.set_xlabel("horizon h")
+        ax.set_ylabel("variance ratio")
+        ax.legend()
+        return ax
+
+
+def variance_ratio(x, horizons=(2, 4, 8, 16, 32, 64)) -> VarianceRatioResult:
+    """Variance ratios ``VR(h)`` of the increments of ``x`` (overlapping, Lo-MacKinlay)."""
+    x = _series(x)
+    d1 = np.diff(x)
+    var1 = float(np.var(d1))
+    if var1 == 0:
+        raise ValueError("x: the increments are constant")
+    hs = np.asarray(horizons, dtype=np.int64)
+    if hs.ndim != 1 or hs.size == 0 or (hs < 2).any() or (hs >= x.size // 2).any():
+        raise ValueError(f"horizons: expected integers in [2, {x.size // 2}), got {horizons!r}")
+    ratio = np.array([float(np.var(x[h:] - x[:-h])) / (h * var1) for h in hs])
+    n = d1.size
+    z = (ratio - 1.0) / np.sqrt(2.0 * (2 * hs - 1) * (hs - 1) / (3.0 * hs * n))
+    return VarianceRatioResult(hs, ratio, z, int(n))

@@ -1,0 +1,588 @@
+"""The paper's experiments as functions: each runs, measures, draws and writes one folder.
+
+Every scenario here is what ``python run.py <name>`` calls, and a notebook can call it the same
+way. Each returns its summary (a JSON-ready dict) and, given ``out``, writes PNG figures, the
+CSV data behind each figure and ``summary.json`` (parameters, seeds, versions, run length, wall
+time and every statistic reported). :func:`paper` runs them all and writes ``REPORT.md``: each
+claim of Carvalho (2001) with the paper's value, ours with its uncertainty, and a verdict.
+
+Uncertainties: across independent seeds the standard error of a mean is ``std / sqrt(seeds)``
+(with ``ddof = 1``); single-run estimators carry their own standard errors (Hill:
+``alpha / sqrt(k)``; Lyapunov: batch means; power-law slopes: OLS).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .io import atomic_write, return_statistics, versions, write_frame, write_json, write_text
+from .model import FarmerModel, MarketDivergence
+
+__all__ = ["SCENARIOS", "kesten", "value_investors", "critical", "always_active", "lyapunov",
+           "paper", "CRITICAL", "VALUE_ONLY"]
+
+#: The paper's value-investor-only market (section 2.4, figure 1).
+VALUE_ONLY = dict(value_investors=1000, trend_followers=0, capital=0.1, activity=9.5e-3,
+                  liquidity=1.0, value_noise=0.1)
+
+#: The paper's critical population (section 2.5, figures 2 to 4).
+CRITICAL = dict(value_investors=5000, trend_followers=5000, capital=0.08, activity=0.01,
+                lag=(1, 100), liquidity=1.0, value_noise=0.1)
+
+
+# ----------------------------------------------------------------------------- helpers
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> str:
+    with atomic_write(path, "wb") as handle:
+        fig.savefig(handle, format="png", dpi=120, bbox_inches="tight")
+    _plt().close(fig)
+    return path.name
+
+
+def _mean_se(values) -> tuple[float, float]:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return math.nan, math.nan
+    if v.size == 1:
+        return float(v[0]), math.nan
+    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size))
+
+
+def _bar(total, quiet, desc):
+    if quiet:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="run", leave=False)
+
+
+def _finish(summary: dict, out, start: float) -> dict:
+    summary["wall_seconds"] = time.perf_counter() - start
+    summary["versions"] = versions()
+    if out is not None:
+        write_json(Path(out) / "summary.json", summary)
+    return summary
+
+
+def _run_model(params: dict, steps: int, seed: int) -> tuple[FarmerModel, dict | None]:
+    model = FarmerModel(**params, rng=seed)
+    try:
+        model.run(steps, progress=False)
+    except MarketDivergence as exc:
+        return model, {"step": exc.step, "message": str(exc)}
+    return model, None
+
+
+def _check_sizes(steps=None, seeds=None):
+    if steps is not None and (not isinstance(steps, (int, np.integer)) or steps < 1):
+        raise ValueError(f"steps: expected an integer >= 1, got {steps!r}")
+    if seeds is not None and (not isinstance(seeds, (int, np.integer)) or seeds < 1):
+        raise ValueError(f"seeds: expected an integer >= 1, got {seeds!r}")
+
+
+# ----------------------------------------------------------------------------- kesten
+def kesten(out=None, n: int = 1000, p: float = 9.5e-3, alpha: float = 0.1, quiet=True) -> dict:
+    """Moments ``M^(1..4)``, ``E[alpha_n^k]``, the intervals ``I_{k,k+1}`` and ``mu``."""
+    from analysis.kesten import activity_moment, binomial_moment, kesten_exponent, moment_intervals
+
+    start = time.perf_counter()
+    ks = np.arange(1, 5)
+    m = binomial_moment(ks.astype(float), n, p)
+    e = activity_moment(ks.astype(float), n, p, alpha)
+    intervals = moment_intervals(n, p, k_max=6)
+    res = kesten_exponent(n, p, alpha)
+    summary = {
+        "scenario": "kesten",
+        "parameters": {"n": n, "p": p, "alpha": alpha},
+        "binomial_moments": {f"M{k}": float(v) for k, v in zip(ks, m)},
+        "activity_moments": {f"E[alpha^{k}]": float(v) for k, v in zip(ks, e)},
+        "intervals": [{"k": int(k), "lower": float(lo), "upper": float(hi)}
+                      for k, lo, hi in zip(intervals.k, intervals.lower, intervals.upper)],
+        "interval_k": res.interval,
+        "mu": res.mu,
+        "paper": {"E[alpha^1]": 0.95, "E[alpha^2]": 0.996598, "E[alpha^3]": 1.13478,
+                  "interval_k": 2, "mu": "very close to 2"},
+    }
+    if out is not None:
+        out = Path(out)
+        plt = _plt()
+        fig, ax = plt.subplots(figsize=(6, 4))
+        res.plot(ax=ax)
+        ax.set_title(f"Kesten: log E[alpha_n^s], N={n}, p={p:g}, alpha={alpha:g}; mu = {res.mu:.4f}")
+        summary["figures"] = [_save(fig, out / "kesten_moments.png")]
+        write_frame(out / "kesten_moments.csv",
+                    pd.DataFrame({"s": res.s, "log_moment": res.log_moment}).set_index("s"))
+    return _finish(summary, out, start)
+
+
+# ----------------------------------------------------------------------------- figure 1
+def value_investors(out=None, steps: int = 2_000_000, seeds: int = 4, seed: int = 2001,
+                    quiet=False, **overrides) -> dict:
+    """The value-investor-only market: tail index from the simulation against Kesten's ``mu``."""
+    from analysis.kesten import kesten_exponent
+    from analysis.tails import alternative_hill, ccdf_plot, tail_index
+
+    _check_sizes(steps, seeds)
+    start = time.perf_counter()
+    params = {**VALUE_ONLY, **overrides}
+    mu = kesten_exponent(params["value_investors"], params["activity"],
+                         params["capital"] / params["liquidity"]).mu
+    runs, first = [], None
+    bar = _bar(seeds, quiet, "value-investors")
+    for j in range(seeds):
+        model, diverged = _run_model(params, steps, seed + j)
+        r = model.results()["ret"].to_numpy()
+        est = tail_index(r, rng=seed + j)
+        runs.append({"seed": seed + j, "steps": int(r.size), "diverged": diverged,
+                     "tail_index": est.alpha, "stderr": est.stderr, "k": est.k,
+                     "returns": return_statistics(r)})
+        if first is None:
+            first = (r, est)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    mean, se = _mean_se([x["tail_index"] for x in runs])
+    summary = {"scenario": "value-investors", "parameters": params, "steps": steps,
+               "seeds": [x["seed"] for x in runs], "kesten_mu": mu, "runs": runs,
+               "tail_index_mean": mean, "tail_index_se": se,
+               "paper": {"plateau": "near 2", "mu": "very close to 2"}}
+    if out is not None:
+        out = Path(out)
+        r, est = first
+        plt = _plt()
+        alt = alternative_hill(r)
+        fig, ax = plt.subplots(figsize=(6.5, 4.2))
+        alt.plot(ax=ax, reference=mu, reference_label=f"Kesten mu = {mu:.3f}")
+        ax.set_title(f"Alternative Hill plot, value investors only\n"
+                     f"N={params['value_investors']}, p={params['activity']:g}, "
+                     f"alpha={params['capital']:g}, {r.size:,} steps, seed {runs[0]['seed']}")
+        figs = [_save(fig, out / "fig1_alternative_hill.png")]
+        write_frame(out / "fig1_alternative_hill.csv",
+                    pd.DataFrame({"theta": alt.theta, "k": alt.k, "alpha": alt.alpha}).set_index("theta"))
+        fig, ax = plt.subplots(figsize=(6.5, 4.2))
+        est.plot(ax=ax)
+        ax.axhline(mu, color="C3", ls="--", lw=1, label=f"Kesten mu = {mu:.3f}")
+        ax.legend()
+        ax.set_title(f"Hill plot, value investors only (k chosen: {est.k})")
+        figs.append(_save(fig, out / "hill_plot.png"))
+        write_frame(out / "hill_plot.csv",
+                    pd.DataFrame({"k": est.hill.k, "alpha": est.hill.alpha}).set_index("k"))
+        fig, ax = plt.subplots(figsize=(6.5, 4.2))
+        ccdf_plot(r, tail_fit=est, ax=ax)
+        ax.set_title("Tail of |r|: empirical CCDF, fitted power law and a Gaussian")
+        figs.append(_save(fig, out / "tail_ccdf.png"))
+        summary["figures"] = figs
+    return _finish(summary, out, start)
+
+
+# ----------------------------------------------------------------------------- figures 2-4
+def critical(out=None, steps: int = 1_000_000, seeds: int = 3, seed: int = 2002,
+             lyapunov_steps: int = 1_000_000, quiet=False, **overrides) -> dict:
+    """The paper's critical population: series, correlations, delta_1, tails and lambda_1."""
+    from analysis.correlations import autocorrelation, cumulative_variance
+    from analysis.lyapunov import largest_lyapunov
+    from analysis.stationarity import adf_test
+    from analysis.stylized import stylized_facts
+
+    _check_sizes(steps, seeds)
+    start = time.perf_counter()
+    params = {**CRITICAL, **overrides}
+    runs, first = [], None
+    bar = _bar(seeds, quiet, "critical")
+    for j in range(seeds):
+        s = seed + j
+        model, diverged = _run_model(params, steps, s)
+        frame = model.results()
+        r = frame["ret"].to_numpy()
+        row = {"seed": s, "steps": int(r.size), "diverged": diverged,
+               "returns": return_statistics(r)}
+        if diverged is None and r.size > 1000:
+            facts = stylized_facts(r, rng=s)
+            delta = cumulative_variance(r, q=1.0)
+            fit = delta.fit(tau_range=(10, max(11, min(1000, r.size // 100))))
+            lyap = largest_lyapunov(model.population, steps=lyapunov_steps, rng=s)
+            m = frame["mispricing"].to_numpy()
+            thin = m[:: max(1, m.size // 20000)]
+            row.update({"stylized": facts.to_dict(), "beta_1": fit.beta,
+                        "beta_1_stderr": fit.stderr, "beta_1_range": list(fit.tau_range),
+                        "lyapunov": lyap.exponent, "lyapunov_stderr": lyap.stderr,
+                        "mispricing_adf": adf_test(thin).statistic})
+            if first is None:
+                first = (frame, facts, delta, fit, lyap)
+        runs.append(row)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    ok = [x for x in runs if "stylized" in x]
+
+    def agg(key):
+        return _mean_se([x["stylized"][key] for x in ok])
+
+    tail_u, tail_u_se = agg("tail_upper")
+    tail_l, tail_l_se = agg("tail_lower")
+    summary = {
+        "scenario": "critical", "parameters": params, "steps": steps,
+        "seeds": [x["seed"] for x in runs], "runs": runs,
+        "diverged_runs": sum(x["diverged"] is not None for x in runs),
+        "tail_upper_mean": tail_u, "tail_upper_se": tail_u_se,
+        "tail_lower_mean": tail_l, "tail_lower_se": tail_l_se,
+        "beta_1_mean": _mean_se([x["beta_1"] for x in ok])[0],
+        "beta_1_se": _mean_se([x["beta_1"] for x in ok])[1],
+        "lyapunov_mean": _mean_se([x["lyapunov"] for x in ok])[0],
+        "lyapunov_se": _mean_se([x["lyapunov"] for x in ok])[1],
+        "vol_acf_lag1_mean": _mean_se([x["stylized"]["vol_acf"][0] for x in ok])[0],
+        "vol_acf_lag1_se": _mean_se([x["stylized"]["vol_acf"][0] for x in ok])[1],
+        "acf_lag1_mean": _mean_se([x["stylized"]["acf"][0] for x in ok])[0],
+        "acf_lag1_se": _mean_se([x["stylized"]["acf"][0] for x in ok])[1],
+        "vol_decay": [x["stylized"]["vol_decay"] for x in ok],
+        "mispricing_adf": [x["mispricing_adf"] for x in ok],
+        "paper": {"lyapunov": 0.0, "tail_index": "about 3 (2 to 4)", "beta_1": "close to 1",
+                  "volatility": "clustered, autocorrelation decays exponentially"},
+    }
+    if out is not None and first is not None:
+        out = Path(out)
+        frame, facts, delta, fit, lyap = first
+        plt = _plt()
+        title = (f"N_v = N_tf = {params['value_investors']}, c = {params['capital']:g}, "
+                 f"p = {params['activity']:g}, lags {params['lag']}, seed {ok[0]['seed']}")
+        thin = frame.iloc[:: max(1, len(frame) // 20000)]
+        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        axes[0].plot(thin.index, thin["price"], lw=0.6, label="log price p_n")
+        axes[0].plot(thin.index, thin["value"], lw=0.6, label="log value v_n")
+        axes[0].set_ylabel("log price / value")
+        axes[0].legend()
+        axes[1].plot(thin.index, thin["ret"], lw=0.4, color="k")
+        axes[1].set_ylabel("return r_n")
+        axes[1].set_xlabel("step n")
+        axes[0].set_title("Figure 2: critical point\n" + title)
+        figs = [_save(fig, out / "fig2_series.png")]
+        write_frame(out / "fig2_series.csv", thin[["price", "value", "ret"]])
+        acf_r = autocorrelation(frame["ret"].to_numpy(), nlags=200)
+        acf_a = autocorrelation(frame["ret"].to_numpy(), nlags=200, absolute=True)
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+        acf_r.plot(ax=axes[0])
+        axes[0].set_title("returns")
+        acf_a.plot(ax=axes[1])
+        axes[1].set_title("absolute returns (volatility)")
+        fig.suptitle("Figure 3: autocorrelation, " + title, fontsize=9)
+        figs.append(_save(fig, out / "fig3_acf.png"))
+        write_frame(out / "fig3_acf.csv", pd.DataFrame(
+            {"lag": acf_r.lags, "acf_returns": acf_r.acf, "acf_abs_returns": acf_a.acf,
+             "band": acf_r.band}).set_index("lag"))
+        fig, ax = plt.subplots(figsize=(6.5, 4.2))
+        delta.plot(ax=ax, fit=fit)
+        ax.set_title(f"Figure 4: delta_1(tau), beta_1 = {fit.beta:.3f} +- {fit.stderr:.3f} "
+                     f"on tau in {fit.tau_range}\n" + title, fontsize=9)
+        figs.append(_save(fig, out / "fig4_delta.png"))
+        write_frame(out / "fig4_delta.csv",
+                    pd.DataFrame({"tau": delta.tau, "delta_1": delta.delta}).set_index("tau"))
+        fig, ax = plt.subplots(figsize=(6.5, 4.2))
+        lyap.plot(ax=ax)
+        ax.set_title(f"Largest Lyapunov exponent: {lyap.exponent:.2e} +- {lyap.stderr:.1e}")
+        figs.append(_save(fig, out / "lyapunov_running.png"))
+        summary["figures"] = figs
+    return _finish(summary, out, start)
+
+
+# ----------------------------------------------------------------------------- always active
+def _companion_radius(pop) -> float:
+    """Spectral radius of the constant companion matrix when every trader is always active."""
+    a = pop.alpha
+    vi = float(a[: pop.n_value].sum())
+    tf_lags = pop.lag[pop.n_value:]
+    A = np.bincount(tf_lags, weights=a[pop.n_value:], minlength=pop.max_lag + 1)
+    dim = max(pop.max_lag, 0) + 1
+    J = np.zeros((dim, dim))
+    J[:-1, 1:] = np.eye(dim - 1)
+    J[-1, -1] = -(vi - A.sum())
+    for theta in range(1, pop.max_lag + 1):
+        J[-1, -1 - theta] = -A[theta]
+    return float(np.max(np.abs(np.linalg.eigvals(J))))
+
+
+def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=True, **overrides) -> dict:
+    """Every trader active at every step with the critical population's expected capital."""
+    from analysis.stationarity import adf_test, variance_ratio
+
+    _check_sizes(steps)
+    start = time.perf_counter()
+    base = {**CRITICAL, **overrides}
+    params = {**base, "activity": 1.0, "capital": base["capital"] * base["activity"]}
+    # The paper's capital with activity 1 explodes at once: report it in one line.
+    blow, blow_div = _run_model({**base, "activity": 1.0}, 200, seed)
+    model, diverged = _run_model(params, steps, seed)
+    frame = model.results()
+    r = frame["ret"].to_numpy()
+    m = frame["mispricing"].to_numpy()
+    radius = _companion_radius(model.population)
+    summary = {"scenario": "always-active", "parameters": params, "steps": steps, "seed": seed,
+               "diverged": diverged, "spectral_radius": radius,
+               "paper_capital_with_activity_1": {
+                   "capital": base["capital"],
+                   "diverged_at_step": None if blow_div is None else blow_div["step"]},
+               "returns": return_statistics(r),
+               "paper": {"mispricing": "random walk", "returns": "stationary"}}
+    if diverged is None:
+        adf_m, adf_r = adf_test(m), adf_test(r)
+        vr = variance_ratio(m)
+        summary.update({"mispricing_adf": adf_m.statistic, "mispricing_unit_root": not adf_m.stationary,
+                        "returns_adf": adf_r.statistic, "returns_stationary": adf_r.stationary,
+                        "adf_critical_5pct": adf_m.critical_values["5%"],
+                        "mispricing_variance_ratio": dict(zip(map(str, vr.horizons), vr.ratio))})
+        if out is not None:
+            out = Path(out)
+            plt = _plt()
+            fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+            axes[0].plot(frame.index, m, lw=0.6)
+            axes[0].set_ylabel("mispricing m_n")
+            axes[1].plot(frame.index, r, lw=0.4, color="k")
+            axes[1].set_ylabel("return r_n")
+            axes[2].plot(frame.index, frame["price"], lw=0.6, label="log price")
+            axes[2].plot(frame.index, frame["value"], lw=0.6, label="log value")
+            axes[2].legend()
+            axes[2].set_xlabel("step n")
+            axes[0].set_title(f"Always active: c = {params['capital']:g}, p = 1, "
+                              f"spectral radius {radius:.4f}; ADF m: {adf_m.statistic:.2f}, "
+                              f"ADF r: {adf_r.statistic:.2f}", fontsize=9)
+            summary["figures"] = [_save(fig, out / "always_active_series.png")]
+            write_frame(out / "always_active_series.csv", frame[["price", "value", "ret", "mispricing"]])
+    return _finish(summary, out, start)
+
+
+# ----------------------------------------------------------------------------- lyapunov
+def lyapunov(out=None, steps: int = 200_000, seed: int = 2004, points: int = 9, quiet=False,
+             **overrides) -> dict:
+    """Largest Lyapunov exponent against capital and against activity, with the critical point."""
+    from analysis.lyapunov import critical_activity, critical_capital, largest_lyapunov
+    from market.population import build_population
+
+    _check_sizes(steps)
+    start = time.perf_counter()
+    params = {**CRITICAL, **overrides}
+    nv, nt = params["value_investors"], params["trend_followers"]
+    lags = build_population(nv, nt, capital=params["capital"], activity=params["activity"],
+                            lag=params["lag"], liquidity=params["liquidity"], rng=seed).lag[nv:]
+    caps = np.linspace(0.5 * params["capital"], 1.5 * params["capital"], points)
+    acts = np.linspace(0.5 * params["activity"], 1.5 * params["activity"], points)
+    bar = _bar(2 * points + 2, quiet, "lyapunov")
+    rows = []
+    for kind, grid in (("capital", caps), ("activity", acts)):
+        for x in grid:
+            kw = dict(capital=params["capital"], activity=params["activity"])
+            kw[kind] = float(x)
+            pop = build_population(nv, nt, lag=lags.tolist(), liquidity=params["liquidity"], **kw)
+            res = largest_lyapunov(pop, steps=steps, rng=seed)
+            rows.append({"vary": kind, "value": float(x), "exponent": res.exponent,
+                         "stderr": res.stderr})
+            if bar is not None:
+                bar.update(1)
+    crit_c = critical_capital(nv, nt, params["activity"], lags.tolist(),
+                              liquidity=params["liquidity"], steps=steps, rng=seed,
+                              bracket=(float(caps[0]), float(caps[-1])))
+    if bar is not None:
+        bar.update(1)
+    crit_p = critical_activity(nv, nt, params["capital"], lags.tolist(),
+                               liquidity=params["liquidity"], steps=steps, rng=seed,
+                               bracket=(float(acts[0]), float(acts[-1])))
+    if bar is not None:
+        bar.update(1)
+        bar.close()
+    table = pd.DataFrame(rows)
+    summary = {"scenario": "lyapunov", "parameters": params, "steps": steps, "seed": seed,
+               "grid": rows,
+               "critical_capital": crit_c.value, "critical_capital_stderr": crit_c.stderr,
+               "critical_activity": crit_p.value, "critical_activity_stderr": crit_p.stderr,
+               "paper": {"critical_capital": 0.08, "critical_activity": 0.01}}
+    if out is not None:
+        out = Path(out)
+        write_frame(out / "lyapunov_grid.csv", table.set_index(["vary", "value"]))
+        plt = _plt()
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+        for ax, kind, crit, paper_val in ((axes[0], "capital", crit_c, params["capital"]),
+                                          (axes[1], "activity", crit_p, params["activity"])):
+            t = table[table["vary"] == kind]
+            ax.errorbar(t["value"], t["exponent"], yerr=2 * t["stderr"], fmt="o-", ms=3,
+                        label="lambda_1 +- 2 se")
+            ax.axhline(0, color="0.5", lw=0.8)
+            ax.axvline(crit.value, color="C3", ls="--",
+                       label=f"zero crossing {crit.value:.4g} +- {crit.stderr:.2g}")
+            ax.axvline(paper_val, color="C2", ls=":", label=f"paper {paper_val:g}")
+            ax.set_xlabel(kind)
+            ax.set_ylabel("largest Lyapunov exponent")
+            ax.legend(fontsize=8)
+        fig.suptitle(f"Critical population N_v = N_tf = {nv}, lags {params['lag']}; "
+                     f"{steps:,} steps per point, common random numbers (seed {seed})", fontsize=9)
+        summary["figures"] = [_save(fig, out / "lyapunov_vs_parameters.png")]
+    return _finish(summary, out, start)
+
+
+SCENARIOS = {
+    "kesten": (kesten, "moments M^(1..4), E[alpha_n^k], intervals I_{k,k+1} and Kesten's mu"),
+    "value-investors": (value_investors, "figure 1: value investors only, Hill plots vs mu"),
+    "critical": (critical, "figures 2-4: the critical population, tails, ACF, delta_1, lambda_1"),
+    "always-active": (always_active, "every trader active: mispricing random walk? returns stationary?"),
+    "lyapunov": (lyapunov, "largest Lyapunov exponent against capital and activity"),
+}
+
+
+# ----------------------------------------------------------------------------- paper + report
+def _fmt(x, se=None, digits=3):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    text = f"{x:.{digits}g}"
+    if se is not None and isinstance(se, float) and math.isfinite(se):
+        text += f" ± {se:.2g}"
+    return text
+
+
+def _claims(s: dict) -> list[tuple[str, str, str, str]]:
+    """(claim, paper's value, ours, verdict) for every claim the report checks."""
+    rows = []
+    k = s["kesten"]
+    e = k["activity_moments"]
+    digits_ok = (round(e["E[alpha^1]"], 2) == 0.95 and round(e["E[alpha^2]"], 6) == 0.996598
+                 and round(e["E[alpha^3]"], 5) == 1.13478)
+    rows.append(("E[alpha_n^k], k = 1, 2, 3 (N=1000, p=9.5e-3, alpha=0.1)",
+                 "0.95, 0.996598, 1.13478",
+                 f"{e['E[alpha^1]']:.6g}, {e['E[alpha^2]']:.6g}, {e['E[alpha^3]']:.6g}",
+                 "holds" if digits_ok else "does not hold"))
+    rows.append(("alpha = 0.1 lies in I_{2,3}", "yes", f"I_{{{k['interval_k']},{(k['interval_k'] or 0) + 1}}}",
+                 "holds" if k["interval_k"] == 2 else "does not hold"))
+    rows.append(("Kesten's mu is very close to 2", "≈ 2", f"{k['mu']:.4f}",
+                 "holds" if abs(k["mu"] - 2) < 0.1 else "does not hold"))
+    v = s["value-investors"]
+    tmean, tse = v["tail_index_mean"], v["tail_index_se"]
+    gap = abs(tmean - v["kesten_mu"])
+    ok = math.isfinite(tse) and gap <= 2 * tse
+    near2 = abs(tmean - 2) < 0.3
+    rows.append(("Figure 1: the (alternative) Hill plot of r has a plateau near 2 (= mu)",
+                 "≈ 2", f"{_fmt(tmean, tse)} over {len(v['seeds'])} seeds (mu = {v['kesten_mu']:.3f})",
+                 "holds" if ok else ("holds only roughly: within 0.3 of 2 but not within 2 se of mu"
+                                     if near2 else "does not hold")))
+    c = s["critical"]
+    if c.get("lyapunov_mean") is not None and math.isfinite(c.get("lyapunov_mean", math.nan)):
+        lm, lse = c["lyapunov_mean"], c["lyapunov_se"]
+        per_run = [(x["lyapunov"], x["lyapunov_stderr"]) for x in c["runs"] if "lyapunov" in x]
+        zero_ok = all(abs(x) <= 3 * e_ for x, e_ in per_run)
+        rows.append(("c = 0.08, p = 0.01 is the zero-Lyapunov (critical) point", "lambda_1 = 0",
+                     f"lambda_1 = {lm:.3g} (per run: " + ", ".join(f"{x:.2g} ± {e_:.1g}" for x, e_ in per_run) + ")",
+                     "holds" if zero_ok else "does not hold"))
+    ly = s.get("lyapunov")
+    if ly is not None:
+        cc, cse = ly["critical_capital"], ly["critical_capital_stderr"]
+        rows.append(("critical capital at p = 0.01", "0.08",
+                     f"{_fmt(cc, cse, 4)}", "holds" if abs(cc - 0.08) <= max(3 * cse, 0.002) else
+                     f"does not hold (off by {cc - 0.08:+.3g})"))
+    if c.get("runs"):
+        tu, tl = c["tail_upper_mean"], c["tail_lower_mean"]
+        inside = all(2 <= t <= 4 for t in (tu, tl) if math.isfinite(t))
+        rows.append(("critical run: return tails fat, index about 3 (2 to 4)", "≈ 3",
+                     f"upper {_fmt(tu, c['tail_upper_se'])}, lower {_fmt(tl, c['tail_lower_se'])}",
+                     "holds" if inside else "does not hold"))
+        va, vse = c["vol_acf_lag1_mean"], c["vol_acf_lag1_se"]
+        band = 1.96 / math.sqrt(c["steps"])
+        rows.append(("volatility is clustered (|r| autocorrelated)", "yes",
+                     f"acf of |r| at lag 1: {_fmt(va, vse)} (band ±{band:.1g})",
+                     "holds" if va > 3 * band else "does not hold"))
+        decays = c["vol_decay"]
+        rows.append(("volatility autocorrelation decays exponentially, not as a power law",
+                     "exponential", ", ".join(decays) or "n/a",
+                     "holds" if decays and all(d == "exponential" for d in decays) else
+                     "does not hold" if decays and all(d != "exponential" for d in decays) else
+                     "mixed across seeds"))
+        bm, bse = c["beta_1_mean"], c["beta_1_se"]
+        rows.append(("beta_1 from delta_1(tau) is close to 1 (short memory)", "≈ 1",
+                     _fmt(bm, bse), "holds" if abs(bm - 1) < 0.15 else "does not hold"))
+        am, ase = c["acf_lag1_mean"], c["acf_lag1_se"]
+        rows.append(("returns show no relevant autocorrelation", "≈ 0", f"lag-1 acf {_fmt(am, ase)}",
+                     "holds" if abs(am) < 0.1 else "does not hold"))
+        adf = c["mispricing_adf"]
+        rows.append(("price and value do not cointegrate (mispricing has a unit root)", "no cointegration",
+                     "ADF t of m_n: " + ", ".join(f"{x:.2f}" for x in adf) + " (5% critical -2.86)",
+                     "holds" if adf and all(x > -2.86 for x in adf) else "does not hold"))
+    a = s["always-active"]
+    if a.get("mispricing_adf") is not None:
+        rows.append(("always active: the mispricing is a random walk", "random walk",
+                     f"ADF t = {a['mispricing_adf']:.2f} (5% critical {a['adf_critical_5pct']})",
+                     "holds" if a["mispricing_unit_root"] else "does not hold"))
+        rows.append(("always active: returns are stationary", "stationary",
+                     f"ADF t = {a['returns_adf']:.2f}; spectral radius of J = {a['spectral_radius']:.4f}",
+                     "holds" if a["returns_stationary"] and a["spectral_radius"] < 1 else "does not hold"))
+    return rows
+
+
+def _report(s: dict, elapsed: float) -> str:
+    lines = [
+        "# Reproducing Carvalho (2001), \"The Dynamics of the Linear Random Farmer Model\"",
+        "",
+        f"Made by `python run.py paper` in {elapsed:.0f} s with farmer-abm "
+        f"{s['kesten']['versions'].get('farmer-abm')}, numpy {s['kesten']['versions'].get('numpy')}, "
+        f"numba {s['kesten']['versions'].get('numba')}. Every number below is in the "
+        "`summary.json` of its scenario folder; uncertainties are one standard error "
+        "(across seeds where several were run). Verdicts follow the rules in "
+        "`market/scenarios.py::_claims`.",
+        "",
+        "| claim | paper | ours | verdict |",
+        "|---|---|---|---|",
+    ]
+    for claim, paper_val, ours, verdict in _claims(s):
+        lines.append(f"| {claim} | {paper_val} | {ours} | {verdict} |")
+    a = s["always-active"]
+    blow = a["paper_capital_with_activity_1"]
+    lines += ["", "## Notes", "",
+              f"- With the paper's c = {blow['capital']:g} and activity 1 the market explodes at "
+              f"step {blow['diverged_at_step']}; the always-active scenario therefore uses "
+              f"c = {a['parameters']['capital']:g}, the same expected active capital.",
+              f"- Sizes: value investors {s['value-investors']['steps']:,} steps x "
+              f"{len(s['value-investors']['seeds'])} seeds; critical {s['critical']['steps']:,} "
+              f"steps x {len(s['critical']['seeds'])} seeds; always active {a['steps']:,} steps. "
+              "`--steps` and `--seeds` make them larger.",
+              ""]
+    for name in ("kesten", "value-investors", "critical", "always-active", "lyapunov"):
+        sub = s.get(name)
+        if sub and sub.get("figures"):
+            lines.append(f"## {name}")
+            lines.append("")
+            for fig in sub["figures"]:
+                lines.append(f"![{fig}]({name}/{fig})")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def paper(out="results/paper", steps: int | None = None, seeds: int | None = None,
+          quiet=False) -> dict:
+    """Run every scenario into ``out/<scenario>/`` and write ``out/REPORT.md``."""
+    _check_sizes(steps, seeds)
+    start = time.perf_counter()
+    out = Path(out)
+    scale = {} if steps is None else {"steps": steps}
+    many = {} if seeds is None else {"seeds": seeds}
+    s = {"kesten": kesten(out / "kesten")}
+    s["value-investors"] = value_investors(out / "value-investors", quiet=quiet, **scale, **many)
+    s["critical"] = critical(out / "critical", quiet=quiet, **scale, **many,
+                             **({} if steps is None else {"lyapunov_steps": steps}))
+    s["always-active"] = always_active(out / "always-active",
+                                       **({} if steps is None else {"steps": min(steps, 50_000)}))
+    s["lyapunov"] = lyapunov(out / "lyapunov", quiet=quiet,
+                             **({} if steps is None else {"steps": steps}))
+    elapsed = time.perf_counter() - start
+    write_text(out / "REPORT.md", _report(s, elapsed))
+    summary = {"scenario": "paper", "wall_seconds": elapsed,
+               "claims": [dict(zip(("claim", "paper", "ours", "verdict"), row)) for row in _claims(s)]}
+    write_json(out / "summary.json", summary)
+    return summary
