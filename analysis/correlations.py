@@ -75,6 +75,8 @@ _DIRECT_MAX_TAUS = 16
 
 def _series(x, name: str = "x", min_size: int = 2) -> np.ndarray:
     """Return ``x`` as a finite 1-D float64 array of at least ``min_size`` points."""
+    if np.iscomplexobj(x):
+        raise ValueError(f"{name}: expected real numbers, got a complex array")
     try:
         arr = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -101,7 +103,7 @@ def _exponent(q, name: str = "q") -> float:
     return q
 
 
-def _nonneg_int(value, name: str) -> int:
+def _integer(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ValueError(f"{name}: expected an integer, got {value!r}")
     return int(value)
@@ -171,9 +173,9 @@ def log_spaced_taus(n: int, count: int = 30, max_tau: int = 10**4) -> np.ndarray
     ndarray of int64
         Sorted distinct lags, each in ``1 .. max(1, min(max_tau, n // 10))``.
     """
-    n = _nonneg_int(n, "n")
-    count = _nonneg_int(count, "count")
-    max_tau = _nonneg_int(max_tau, "max_tau")
+    n = _integer(n, "n")
+    count = _integer(count, "count")
+    max_tau = _integer(max_tau, "max_tau")
     if n < 2:
         raise ValueError(f"n: need a series of at least 2 points, got {n}")
     if count < 1:
@@ -234,7 +236,7 @@ def _lag_products(z: np.ndarray, maxlag: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class AcfResult(Result):
     """Sample autocorrelation of a series or of its absolute powers.
 
@@ -362,7 +364,7 @@ def autocorrelation(x, nlags=None, *, absolute: bool = False, q=None) -> AcfResu
         q = 1.0
     if nlags is None:
         nlags = min(int(10 * np.log10(n)), n - 1)
-    nlags = _nonneg_int(nlags, "nlags")
+    nlags = _integer(nlags, "nlags")
     if not 0 <= nlags < n:
         raise ValueError(f"nlags: expected 0 <= nlags < n = {n}, got {nlags}")
     y = _abs_power(x, q) if absolute else x
@@ -383,7 +385,7 @@ def autocorrelation(x, nlags=None, *, absolute: bool = False, q=None) -> AcfResu
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PowerLawFit(Result):
     """Least-squares fit of ``y = prefactor * tau^(-beta)`` on log-log axes.
 
@@ -631,7 +633,7 @@ def power_law_fit(tau, y, tau_range=None) -> PowerLawFit:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GeneralizedCorrelationResult(Result):
     """The generalised correlation ``C_q(tau)`` of a series (paper, section 2.5).
 
@@ -683,7 +685,9 @@ class GeneralizedCorrelationResult(Result):
         ]
         idx = np.unique(np.linspace(0, self.tau.size - 1, min(self.tau.size, 10)).astype(int))
         for i in idx:
-            lines.append(f"  {int(self.tau[i]):>7d} {self.c[i]:>12.4e} {self.normalized[i]:>+11.4f}")
+            lines.append(
+                f"  {int(self.tau[i]):>7d} {self.c[i]:>12.4e} {self.normalized[i]:>+11.4f}"
+            )
         return "\n".join(lines)
 
     def plot(self, ax=None, fit: PowerLawFit | None = None):
@@ -721,8 +725,8 @@ def generalized_correlation(x, q=1.0, taus=None, *, method: str = "auto"
 
     The series is demeaned before the products are summed (the covariance does not change and
     no precision is lost to the large mean of ``|r|^q``). The sums come from one FFT of the whole
-    series (blocked when the largest lag is much smaller than ``n``: lags up to 10^4 on 10^7
-    points take well under a second) or, for a few lags, from one dot product per lag.
+    series (blocked when the largest lag is much smaller than ``n``: any lags up to 10^4 on
+    10^7 points take about a second or less) or, for a few lags, from one dot product per lag.
 
     Parameters
     ----------
@@ -849,7 +853,7 @@ def _delta_values(y: np.ndarray, taus: np.ndarray, overwrite: bool = False) -> n
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DeltaQResult(Result):
     """Variance ``delta_q(tau)`` of the generalised cumulative absolute returns (figure 4).
 
@@ -916,7 +920,7 @@ class DeltaQResult(Result):
         PowerLawFit
         """
         base = power_law_fit(self.tau, self.delta, tau_range)
-        bootstrap = _nonneg_int(bootstrap, "bootstrap")
+        bootstrap = _integer(bootstrap, "bootstrap")
         if bootstrap == 0:
             return base
         if bootstrap < 2:
@@ -941,7 +945,7 @@ class DeltaQResult(Result):
                     stacklevel=2,
                 )
         else:
-            block = _nonneg_int(block_length, "block_length")
+            block = _integer(block_length, "block_length")
             if not 1 <= block <= n:
                 raise ValueError(f"block_length: expected 1 <= block_length <= n = {n}, "
                                  f"got {block}")
@@ -999,7 +1003,8 @@ def cumulative_variance(x, q=1.0, taus=None) -> DeltaQResult:
     ``t = 0..n-tau`` and ``delta_q(tau) = <chi^2> - <chi>^2`` (population variance over the
     ``n - tau + 1`` windows). All window sums come from one cumulative sum of ``|r|^q`` minus its
     mean (which leaves the variance unchanged and avoids cancellation), accumulated with
-    compensated summation; 30 lags on 10^7 points take a fraction of a second.
+    compensated summation; one pass over the sums serves every lag, and 30 lags on 10^7 points
+    take under a second.
 
     Parameters
     ----------

@@ -15,7 +15,8 @@ longer horizons look more Gaussian. :func:`stylized_facts` measures each of thes
   :math:`\rho_{|r|}(\tau) \approx B \tau^{-\beta}` are both fitted by least squares on
   :math:`\log\rho` and the one with the smaller residual sum of squares is named;
 - :math:`\beta_1` from the variance of the cumulative absolute returns,
-  :math:`\delta_1(\tau) \sim \tau^{-\beta_1}` (figure 4; :func:`analysis.correlations.cumulative_variance`);
+  :math:`\delta_1(\tau) \sim \tau^{-\beta_1}` (figure 4;
+  :func:`analysis.correlations.cumulative_variance`);
 - aggregational Gaussianity: the excess kurtosis of sums of :math:`h` consecutive returns over
   non-overlapping blocks, :math:`R_j^{(h)} = \sum_{i=0}^{h-1} r_{jh+i}`, at a few horizons.
 """
@@ -30,7 +31,13 @@ import numpy as np
 from scipy import stats
 
 from analysis._results import Result, new_axes
-from analysis.correlations import _ols_slope, _series, autocorrelation, cumulative_variance, power_law_fit
+from analysis.correlations import (
+    _ols_slope,
+    _series,
+    autocorrelation,
+    cumulative_variance,
+    power_law_fit,
+)
 
 __all__ = ["StylizedFacts", "stylized_facts"]
 
@@ -91,7 +98,7 @@ def _plain(value):
     return value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StylizedFacts(Result):
     """The stylized facts of one return series (see the module docstring).
 
@@ -230,7 +237,8 @@ class StylizedFacts(Result):
             f"Stylized facts of n = {self.n} returns",
             f"  mean             {self.mean:+.4g}",
             f"  std              {self.std:.4g}",
-            f"  skewness         {self.skewness:+.4f}   (Gaussian i.i.d.: 0 +- {self.skewness_se:.2g})",
+            f"  skewness         {self.skewness:+.4f}   (Gaussian i.i.d.: 0 +- "
+            f"{self.skewness_se:.2g})",
             f"  excess kurtosis  {self.excess_kurtosis:+.4f}   (Gaussian i.i.d.: 0 +- "
             f"{self.kurtosis_se:.2g})",
             f"  tail index upper {pm(self.tail_upper, self.tail_upper_stderr)}"

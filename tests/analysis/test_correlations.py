@@ -136,7 +136,9 @@ def test_acf_of_ar1_is_phi_to_the_lag():
     phi, n = 0.6, 100_000
     res = autocorrelation(ar1(n, phi, 6), 5)
     k = np.arange(6)
-    bartlett = np.sqrt(((1 + phi**2) * (1 - phi ** (2 * k)) / (1 - phi**2) - 2 * k * phi ** (2 * k)) / n)
+    # Bartlett's variance of the lag-k sample autocorrelation of an AR(1).
+    var = (1 + phi**2) * (1 - phi ** (2 * k)) / (1 - phi**2) - 2 * k * phi ** (2 * k)
+    bartlett = np.sqrt(var / n)
     assert np.all(np.abs(res.acf - phi**k) <= 5 * bartlett + 1e-12)
 
 
@@ -399,6 +401,7 @@ BAD_SERIES = [
     ([1.0, np.inf, 2.0], "NaN or inf"),
     (np.ones((3, 3)), "1-D"),
     (["a", "b"], "real numbers"),
+    (np.array([1 + 1j, 2.0]), "real numbers"),
     ([1.0], "at least 2"),
 ]
 
