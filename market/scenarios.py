@@ -324,7 +324,7 @@ def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=True, *
     base = {**CRITICAL, **overrides}
     params = {**base, "activity": 1.0, "capital": base["capital"] * base["activity"]}
     # The paper's capital with activity 1 explodes at once: report it in one line.
-    blow, blow_div = _run_model({**base, "activity": 1.0}, 200, seed)
+    blow, blow_div = _run_model({**base, "activity": 1.0}, 5000, seed)
     model, diverged = _run_model(params, steps, seed)
     frame = model.results()
     r = frame["ret"].to_numpy()
@@ -340,10 +340,24 @@ def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=True, *
     if diverged is None:
         adf_m, adf_r = adf_test(m), adf_test(r)
         vr = variance_ratio(m)
+        # With constant coefficients, summing the aggregate law over n gives
+        # (1 + alpha_vi) sum r = alpha_vi sum eta + O(1), so m_n = -v_n / (1 + alpha_vi) + a
+        # stationary part: a random walk whose steps have sd sigma_eta / (1 + alpha_vi).
+        pop = model.population
+        a_vi = float(pop.alpha[: pop.n_value].sum())
+        v = frame["value"].to_numpy()
+        slope = float(np.polyfit(v, m, 1)[0])
+        predicted = -1.0 / (1.0 + a_vi)
+        adf_resid = adf_test(m - predicted * v)
         summary.update({"mispricing_adf": adf_m.statistic, "mispricing_unit_root": not adf_m.stationary,
                         "returns_adf": adf_r.statistic, "returns_stationary": adf_r.stationary,
                         "adf_critical_5pct": adf_m.critical_values["5%"],
-                        "mispricing_variance_ratio": dict(zip(map(str, vr.horizons), vr.ratio))})
+                        "mispricing_variance_ratio": dict(zip(map(str, vr.horizons), vr.ratio)),
+                        "alpha_vi": a_vi,
+                        "mispricing_on_value_slope": slope,
+                        "mispricing_on_value_slope_predicted": predicted,
+                        "residual_adf": adf_resid.statistic,
+                        "residual_stationary": adf_resid.stationary})
         if out is not None:
             out = Path(out)
             plt = _plt()
@@ -517,9 +531,16 @@ def _claims(s: dict) -> list[tuple[str, str, str, str]]:
                      "holds" if adf and all(x > -2.86 for x in adf) else "does not hold"))
     a = s["always-active"]
     if a.get("mispricing_adf") is not None:
+        slope, pred = a["mispricing_on_value_slope"], a["mispricing_on_value_slope_predicted"]
+        rw = abs(slope - pred) <= 0.1 * abs(pred) and a["residual_stationary"]
+        verdict = ("holds" if rw and a["mispricing_unit_root"] else
+                   "holds only asymptotically: m_n = -v_n/(1+alpha_vi) + a stationary part whose "
+                   "variance dominates at this length, so an ADF test on m_n alone rejects"
+                   if rw else "does not hold")
         rows.append(("always active: the mispricing is a random walk", "random walk",
-                     f"ADF t = {a['mispricing_adf']:.2f} (5% critical {a['adf_critical_5pct']})",
-                     "holds" if a["mispricing_unit_root"] else "does not hold"))
+                     f"m_n on v_n slope {slope:.4f} (predicted {pred:.4f}); ADF t of "
+                     f"m_n + v_n/(1+alpha_vi) = {a['residual_adf']:.1f}; ADF t of m_n = "
+                     f"{a['mispricing_adf']:.2f} (5% critical {a['adf_critical_5pct']})", verdict))
         rows.append(("always active: returns are stationary", "stationary",
                      f"ADF t = {a['returns_adf']:.2f}; spectral radius of J = {a['spectral_radius']:.4f}",
                      "holds" if a["returns_stationary"] and a["spectral_radius"] < 1 else "does not hold"))
