@@ -247,13 +247,13 @@ class StylizedFacts(Result):
             f"{boot(self.tail_lower_bootstrap_stderr)}, k = {self.tail_lower_k} "
             f"(k by {self.tail_method})",
             f"  autocorrelation, 95% band +-{self.band:.3g}:",
-            "      lag    acf(r)  in band",
+            "      lag     acf(r)  in band",
         ]
         for k, a, inside in zip(self.lags, self.acf, self.acf_inside_band):
-            lines.append(f"    {int(k):>5d} {a:>+9.4f}  {'yes' if inside else 'NO'}")
-        lines.append("      lag  acf(|r|)  above band")
+            lines.append(f"    {int(k):>5d} {a:>+10.5f}  {'yes' if inside else 'NO'}")
+        lines.append("      lag   acf(|r|)  above band")
         for k, a, above in zip(self.vol_lags, self.vol_acf, self.vol_above_band):
-            lines.append(f"    {int(k):>5d} {a:>+9.4f}  {'yes' if above else 'no'}")
+            lines.append(f"    {int(k):>5d} {a:>+10.5f}  {'yes' if above else 'no'}")
         lines.append(f"  volatility clustering: {'yes' if self.volatility_clustering else 'no'}")
         if self.vol_decay == "undetermined":
             lines.append(f"  volatility ACF decay: undetermined (above the band for "
