@@ -346,6 +346,9 @@ class LyapunovSpectrumResult(Result):
             ax.plot(idx[~ok], np.full((~ok).sum(), low), "v", color="C3", label=r"$-\infty$")
             ax.legend(loc="best")
         ax.axhline(0.0, color="k", lw=0.5, ls="--")
+        from matplotlib.ticker import MaxNLocator
+
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("index i")
         ax.set_ylabel(r"$\lambda_i$ (per step)")
         return ax
