@@ -1,0 +1,98 @@
+"""Helpers shared by the market tests: replaying the generator and comparing two runs."""
+
+import numpy as np
+import pandas as pd
+
+
+def replay_generator(seed: int) -> np.random.Generator:
+    """A generator in the state the model's is in after construction (no lag range).
+
+    ``market.model`` documents the draws: ``mesa.Model.__init__`` takes one
+    ``integers(2**31 - 1)`` to seed its stdlib ``random.Random``; nothing else is drawn before
+    the first step unless ``lag`` is a range.
+    """
+    rng = np.random.default_rng(seed)
+    rng.integers(2**31 - 1)
+    return rng
+
+
+def active_set_list(model) -> list[np.ndarray]:
+    """Every recorded step's active set, through the public ``sets[n]`` accessor."""
+    sets = model.active_sets()
+    return [sets[n] for n in range(1, len(sets) + 1)]
+
+
+def aggregate_prediction(frame: pd.DataFrame, sets, population) -> np.ndarray:
+    """``r_{n+1}`` from the aggregate law of ``docs/model.md``, one step at a time.
+
+    ``r_{n+1} = -(a^vi_n - a^tf_n) r_n - sum_theta A_n(theta) r_{n-theta} + a^vi_n eta_n
+    + xi_{n+1}``, the sums running over the traders active at step n -> n+1 (recorded as
+    ``sets[n+1]``), evaluated on the recorded r, eta and xi. Returns the predictions of
+    ``r_1 .. r_T`` in an array aligned with ``frame``.
+    """
+    r = frame["ret"].to_numpy()
+    eta = frame["eta"].to_numpy()
+    xi = frame["xi"].to_numpy()
+    alpha = population.alpha
+    lag = population.lag
+    n_value = population.n_value
+    steps = len(frame)
+    # Index 0 holds r_0 = eta_0 = 0; r_k for k < 1 reads as 0.
+    r0 = np.concatenate([[0.0], r])
+    eta0 = np.concatenate([[0.0], eta])
+    out = np.empty(steps)
+    for n in range(steps):
+        active = np.asarray(sets[n + 1])
+        vi = active[active < n_value]
+        tf = active[active >= n_value]
+        a_vi = alpha[vi].sum()
+        a_tf = alpha[tf].sum()
+        back = n - lag[tf]
+        past = np.where(back >= 1, r0[np.maximum(back, 0)], 0.0)
+        out[n] = (
+            -(a_vi - a_tf) * r0[n] - (alpha[tf] * past).sum() + a_vi * eta0[n] + xi[n]
+        )
+    return out
+
+
+def assert_frames_identical(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    """Same index, same columns, same dtypes, every value equal to the bit."""
+    assert list(a.columns) == list(b.columns)
+    assert a.index.equals(b.index)
+    for name in a.columns:
+        x, y = a[name].to_numpy(), b[name].to_numpy()
+        assert x.dtype == y.dtype, name
+        assert np.array_equal(x, y, equal_nan=True), f"column {name!r} differs"
+
+
+MODEL_STATE = ("steps", "price", "value", "ret", "eta", "xi", "net_order",
+               "active_value", "active_trend")
+MAKER_STATE = ("net_order", "inventory", "last_noise", "liquidity", "price_noise")
+
+
+def assert_same_run(a, b, *, check_unique_id: bool = True) -> None:
+    """Two models ran the same market: series, generator, traders, market maker, active sets."""
+    assert_frames_identical(a.results(), b.results())
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+    for name in MODEL_STATE:
+        assert getattr(a, name) == getattr(b, name), name
+    for name in MAKER_STATE:
+        assert getattr(a.market_maker, name) == getattr(b.market_maker, name), name
+    fa, fb = a.trader_frame(), b.trader_frame()
+    if not check_unique_id:
+        fa, fb = fa.drop(columns="unique_id"), fb.drop(columns="unique_id")
+    pd.testing.assert_frame_equal(fa, fb, check_exact=True)
+    for ta, tb in zip(a.traders, b.traders):
+        assert (ta.last_order, ta.last_active_step) == (tb.last_order, tb.last_active_step)
+    if _records(a) or _records(b):
+        sa, sb = active_set_list(a), active_set_list(b)
+        assert len(sa) == len(sb) == a.steps
+        assert all(np.array_equal(x, y) for x, y in zip(sa, sb))
+
+
+def _records(model) -> bool:
+    try:
+        model.active_sets()
+    except ValueError:
+        return False
+    return True

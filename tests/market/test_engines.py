@@ -1,0 +1,247 @@
+"""The compiled engine against the agent engine, its reference, to the bit.
+
+``market._compiled.run_market`` restates ``FarmerModel._step`` (the order rules of
+``agents.traders``, the market maker's sum and impact, the fills) in numba and draws the same
+random numbers in the same order. For the same seed both engines must give identical series,
+identical trader books and leave the generator in the same state, for any population.
+"""
+
+import numpy as np
+import pytest
+
+from agents import MarketMaker, Trader, ValueInvestor
+from market import FarmerModel, MarketDivergence
+from market.model import AUTO_COMPILED_STEPS
+
+from ._util import assert_same_run
+
+
+def _hetero(seed):
+    g = np.random.default_rng(seed)
+    n = 120
+    activity = g.uniform(0.0, 0.5, n)  # many distinct values: octave bins with thinning
+    activity[::7] = 1.0
+    activity[3::11] = 0.0
+    return dict(
+        value_investors=50, trend_followers=70,
+        capital=g.uniform(0.0, 0.06, n), activity=activity,
+        lag=g.integers(1, 40, 70), liquidity=1.3, value_noise=0.1, price_noise=0.01,
+    )
+
+
+CASES = {
+    # E[alpha_n] = 0.8, E[alpha_n^2] = 0.7168 < 1: stationary.
+    "value_only": dict(value_investors=200, capital=0.1, activity=0.04),
+    # Trend followers alone need price noise to move at all.
+    "trend_only": dict(trend_followers=200, capital=0.05, activity=0.05, lag=(1, 20),
+                       price_noise=0.01),
+    # The paper's mixed market (c = 0.08, lags 1..100) at small N.
+    "paper_small": dict(value_investors=300, trend_followers=300, capital=0.08,
+                        activity=0.01, lag=(1, 100)),
+    "heterogeneous": _hetero(1),
+    "zero_and_one": dict(value_investors=6, trend_followers=6, capital=0.05,
+                         activity=[1, 0, 1, 0.5, 0, 1, 0, 1, 1, 0.5, 0, 1], lag=[1, 2, 3, 4, 5, 6],
+                         price_noise=0.02),
+    "nobody_active": dict(value_investors=5, trend_followers=5, activity=0.0,
+                          price_noise=0.01),
+    "two_values": dict(value_investors=40, trend_followers=40,
+                       capital={"value": 0.05, "trend": 0.03},
+                       activity={"value": 0.2, "trend": 0.05}, lag=(2, 9)),
+}
+
+
+def pair(kwargs, seed=42):
+    make = lambda: FarmerModel(**kwargs, rng=seed, record_active=True)  # noqa: E731
+    return make(), make()
+
+
+def run_catching(model, steps, engine):
+    try:
+        model.run(steps, engine=engine)
+    except MarketDivergence as err:
+        return err.step
+    return None
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_compiled_equals_agents_to_the_bit(case):
+    a, b = pair(CASES[case])
+    da = run_catching(a, 2500, "agents")
+    db = run_catching(b, 2500, "compiled")
+    assert da == db
+    assert da is None  # these markets are stationary; see test_model for divergence
+    assert a.steps == b.steps == 2500
+    assert_same_run(a, b)
+    assert np.abs(a.results()["ret"].to_numpy()).max() > 0  # something happened
+    assert a.results()["active_value"].sum() + a.results()["active_trend"].sum() == sum(
+        t.activations for t in a.traders)
+
+
+def test_compiled_equals_agents_when_both_explode():
+    kwargs = dict(value_investors=30, trend_followers=30, capital=0.2, activity=0.5,
+                  lag=(1, 5))
+    a, b = pair(kwargs, seed=5)
+    da = run_catching(a, 3000, "agents")
+    db = run_catching(b, 3000, "compiled")
+    assert da is not None and da == db
+    assert_same_run(a, b)
+
+
+def test_mixed_engines_equal_one_agent_run():
+    kwargs = CASES["heterogeneous"]
+    ref, mixed = pair(kwargs, seed=77)
+    ref.run(2000, engine="agents")
+    mixed.run(700, engine="agents")
+    mixed.run(700, engine="compiled")
+    mixed.run(600, engine="agents")
+    assert_same_run(ref, mixed)
+
+
+def test_single_steps_after_compiled_run():
+    ref, mixed = pair(CASES["paper_small"], seed=3)
+    ref.run(1500, engine="agents")
+    mixed.run(1400, engine="compiled")
+    for _ in range(100):
+        mixed.step()
+    assert_same_run(ref, mixed)
+
+
+def test_chunked_compiled_run_with_progress_bar_is_identical(capsys):
+    a, b = pair(CASES["trend_only"], seed=8)
+    a.run(3000, engine="compiled", progress=False)
+    b.run(3000, engine="compiled", progress=True)  # runs in chunks to update the bar
+    assert_same_run(a, b)
+
+
+def test_parameter_changes_between_runs_reach_both_engines():
+    a, b = pair(CASES["two_values"], seed=13)
+    for model, engine in ((a, "agents"), (b, "compiled")):
+        model.run(300, engine=engine)
+        model.traders[0].capital = 0.5
+        model.traders[45].lag = 30
+        for t in model.traders[10:20]:
+            t.activity = 0.9
+        model.run(1200, engine=engine)
+    assert_same_run(a, b)
+    assert a.traders[12].activations > 1200 * 0.8
+
+
+def test_active_set_recording_grows_in_compiled_runs(monkeypatch):
+    """When the recorder runs out of room the kernel stops, it grows, and the run goes on."""
+    from market.collector import ActiveSets
+
+    original = ActiveSets.reserve
+    calls = []
+
+    def stingy(self, steps, per_step, slack=0):
+        # Reserve no room for the expected actives: only the slack, as the kernel asks.
+        calls.append(self.indices.size)
+        return original(self, steps, 0.0, slack)
+
+    monkeypatch.setattr(ActiveSets, "reserve", stingy)
+    a, b = pair(dict(value_investors=50, capital=0.01, activity=0.9), seed=1)
+    a.run(3000, engine="agents")
+    b.run(3000, engine="compiled")
+    assert len(calls) > 5  # the kernel came back for room several times
+    assert_same_run(a, b)
+    assert sum(len(b.active_sets()[n]) for n in range(1, 3001)) == sum(
+        t.activations for t in b.traders)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: the compiled engine divides by the cached Population.liquidity "
+    "(market/model.py _run_compiled passes pop.liquidity) while the agent engine uses "
+    "market_maker.liquidity; assigning market_maker.liquidity neither invalidates the cache "
+    "nor is validated, so the two engines diverge"))
+def test_liquidity_change_reaches_both_engines():
+    a, b = pair(dict(value_investors=20, capital=0.1, activity=0.5), seed=3)
+    for model, engine in ((a, "agents"), (b, "compiled")):
+        model.run(10, engine="agents")
+        model.market_maker.liquidity = 4.0
+        model.run(1000, engine=engine)
+    assert a.population.liquidity == 4.0
+    assert_same_run(a, b)
+
+
+# ---------------------------------------------------------------------------- engine choice
+class TanhContrarian(Trader):
+    """A strategy the compiled engine does not know: omega = -c tanh(r_n / 0.01)."""
+
+    kind = "contrarian"
+
+    def order_rule(self, state):
+        return -self.capital * float(np.tanh(state.ret / 0.01))
+
+
+class ContrarianModel(FarmerModel):
+    """A market of contrarians: built as value investors, then each is replaced."""
+
+    def __init__(self, n, **kwargs):
+        super().__init__(n, 0, **kwargs)
+        for i, old in enumerate(self.traders):
+            new = TanhContrarian(self, old.capital, old.activity)
+            new.index = i
+            old.remove()
+            self.traders[i] = new
+
+
+@pytest.fixture
+def count_rule_calls(monkeypatch):
+    """Count ValueInvestor.order_rule calls (the compiled engine never makes them)."""
+    calls = []
+    original = ValueInvestor.order_rule
+
+    def counting(self, state):
+        calls.append(state.step)
+        return original(self, state)
+
+    monkeypatch.setattr(ValueInvestor, "order_rule", counting)
+    return calls
+
+
+def test_auto_runs_long_runs_compiled_and_short_ones_with_agents(count_rule_calls):
+    kwargs = dict(value_investors=20, capital=0.1, activity=0.5)
+    short = FarmerModel(**kwargs, rng=2)
+    short.run(AUTO_COMPILED_STEPS - 1, engine="auto")
+    assert len(count_rule_calls) > 0
+    count_rule_calls.clear()
+    long = FarmerModel(**kwargs, rng=2)
+    long.run(AUTO_COMPILED_STEPS, engine="auto")
+    assert count_rule_calls == []  # no agent was asked: the compiled engine ran
+    reference = FarmerModel(**kwargs, rng=2)
+    reference.run(AUTO_COMPILED_STEPS, engine="agents")
+    assert_same_run(long, reference)
+
+
+def test_custom_trader_runs_on_the_agent_engine_only():
+    model = ContrarianModel(30, capital=0.02, activity=0.3, price_noise=0.01, rng=9,
+                            record_active=True)
+    assert len(model.agents_by_type[TanhContrarian]) == 30
+    assert len(model.agents_by_type.get(ValueInvestor, [])) == 0
+    with pytest.raises(ValueError, match="^engine.*TanhContrarian"):
+        model.run(10, engine="compiled")
+    assert model.steps == 0
+    model.run(AUTO_COMPILED_STEPS + 500, engine="auto")  # long, but must use the agents
+    frame = model.results()
+    r = np.concatenate([[0.0], frame["ret"].to_numpy()])
+    sets = model.active_sets()
+    # The custom rule, not a value investor's, moved the price.
+    for n in range(len(frame)):
+        k = len(sets[n + 1])
+        expected = k * (-0.02 * np.tanh(r[n] / 0.01)) + frame["xi"].iloc[n]
+        assert r[n + 1] == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    assert sum(t.activations for t in model.traders) == sum(
+        len(sets[n]) for n in range(1, len(frame) + 1))
+
+
+def test_market_maker_subclass_is_refused_by_the_compiled_engine():
+    class Maker(MarketMaker):
+        pass
+
+    model = FarmerModel(5, 5, rng=1)
+    model.market_maker.remove()
+    model.market_maker = Maker(model, 1.0)
+    with pytest.raises(ValueError, match="^engine"):
+        model.run(5, engine="compiled")
+    model.run(5, engine="auto")
+    assert model.steps == 5

@@ -1,0 +1,650 @@
+"""``FarmerModel`` against known truth: a step by hand, the aggregate law, the Kesten process.
+
+Every expectation comes from ``docs/model.md``: the trade protocol ("One step, n -> n+1"), the
+aggregate law, the value-investor-only Kesten process (paper section 2.4) and the constant
+coefficients of an always-active market (section 2.5). Statistical checks use fixed seeds and
+tolerances of a few standard errors computed from the simulated sample itself.
+"""
+
+import math
+
+import mesa
+import numpy as np
+import pandas as pd
+import pytest
+
+from agents import MarketMaker, TrendFollower, ValueInvestor
+from market import DEFAULT_DIVERGENCE_THRESHOLD, FarmerModel, MarketDivergence
+from market.collector import COLUMNS
+
+from ._util import (
+    active_set_list,
+    aggregate_prediction,
+    assert_frames_identical,
+    assert_same_run,
+    replay_generator,
+)
+
+ENGINES = ["agents", "compiled"]
+
+
+# ---------------------------------------------------------------------------- one step by hand
+def test_three_traders_by_hand():
+    """2 value investors + 1 trend follower (lag 2), all always active, lambda = 2."""
+    seed = 2024
+    model = FarmerModel(
+        2, 1, capital=[0.3, 0.2, 0.4], activity=1.0, lag=2, liquidity=2.0,
+        value_noise=0.1, price_noise=0.0, rng=seed,
+    )
+    model.run(5, engine="agents")
+    frame = model.results()
+
+    # The increments, replayed independently: with every activity 1 the sampler draws nothing
+    # and with price_noise = 0 the only draw of a step is eta's standard normal.
+    g = replay_generator(seed)
+    e1, e2, e3, e4, e5 = (0.1 * g.standard_normal() for _ in range(5))
+    assert frame["eta"].tolist() == [e1, e2, e3, e4, e5]
+    assert model.rng.bit_generator.state == g.bit_generator.state
+
+    # r_0 = eta_0 = 0, so nobody orders at the first step.
+    r1 = 0.0
+    # Value investors order -c (r_n - eta_n); the trend follower c (r_n - r_{n-2}).
+    r2 = (-0.3 * (r1 - e1) - 0.2 * (r1 - e1) + 0.4 * (r1 - 0.0)) / 2.0  # = eta_1 / 4
+    r3 = (-0.3 * (r2 - e2) - 0.2 * (r2 - e2) + 0.4 * (r2 - 0.0)) / 2.0  # r_0 = 0
+    r4 = (-0.3 * (r3 - e3) - 0.2 * (r3 - e3) + 0.4 * (r3 - r1)) / 2.0
+    r5 = (-0.3 * (r4 - e4) - 0.2 * (r4 - e4) + 0.4 * (r4 - r2)) / 2.0
+    assert r2 == pytest.approx(e1 / 4, rel=1e-14)
+    returns = np.array([r1, r2, r3, r4, r5])
+    price = np.cumsum(returns)
+    value = np.cumsum([e1, e2, e3, e4, e5])
+
+    np.testing.assert_allclose(frame["ret"], returns, rtol=1e-13, atol=1e-17)
+    np.testing.assert_allclose(frame["price"], price, rtol=1e-13, atol=1e-17)
+    np.testing.assert_allclose(frame["value"], value, rtol=1e-13, atol=1e-17)
+    np.testing.assert_allclose(frame["mispricing"], price - value, rtol=1e-13, atol=1e-17)
+    np.testing.assert_allclose(frame["net_order"], 2.0 * returns, rtol=1e-13, atol=1e-17)
+    assert frame["xi"].tolist() == [0.0] * 5
+    assert frame["active_value"].tolist() == [2] * 5
+    assert frame["active_trend"].tolist() == [1] * 5
+    assert frame.index.tolist() == [1, 2, 3, 4, 5]
+
+    # Fills: what each trader holds is the sum of its orders, paid at exp(p_{n+1}).
+    r_prev = np.array([0.0, r1, r2, r3, r4])  # r_n for the steps n -> n+1
+    e_prev = np.array([0.0, e1, e2, e3, e4])
+    r_lag2 = np.array([0.0, 0.0, 0.0, r1, r2])  # r_{n-2}
+    orders = {
+        0: -0.3 * (r_prev - e_prev),
+        1: -0.2 * (r_prev - e_prev),
+        2: 0.4 * (r_prev - r_lag2),
+    }
+    for i, omega in orders.items():
+        t = model.traders[i]
+        assert t.holdings == pytest.approx(omega.sum(), rel=1e-12, abs=1e-17)
+        assert t.cash == pytest.approx(-(omega * np.exp(price)).sum(), rel=1e-12, abs=1e-17)
+        assert t.activations == 5
+        assert t.order == pytest.approx(omega[-1], rel=1e-13)
+    total = sum(t.holdings for t in model.traders)
+    assert model.market_maker.inventory == pytest.approx(-total, rel=1e-12, abs=1e-17)
+
+    # The lag matters from step 4 on: a lag-1 trend follower moves the price differently.
+    lag1 = FarmerModel(2, 1, capital=[0.3, 0.2, 0.4], activity=1.0, lag=1, liquidity=2.0,
+                       value_noise=0.1, rng=seed)
+    lag1.run(5, engine="agents")
+    assert lag1.results()["ret"].iloc[:3].tolist() == frame["ret"].iloc[:3].tolist()
+    assert lag1.results()["ret"].iloc[3] != pytest.approx(r4, rel=1e-6)
+
+
+def test_step_and_run_agree():
+    kwargs = dict(capital=0.1, activity=0.3, lag=(1, 5), price_noise=0.01, rng=8)
+    a = FarmerModel(20, 20, **kwargs)
+    b = FarmerModel(20, 20, **kwargs)
+    for _ in range(60):
+        a.step()
+    b.run(60, engine="agents")
+    assert a.steps == b.steps == 60
+    assert_same_run(a, b)
+
+
+# ---------------------------------------------------------------------------- aggregate law
+def heterogeneous_kwargs(seed=123, n_value=40, n_trend=40):
+    """Per-agent capital and activity (many distinct values: octave bins with thinning)."""
+    g = np.random.default_rng(seed)
+    n = n_value + n_trend
+    return dict(
+        value_investors=n_value,
+        trend_followers=n_trend,
+        capital=g.uniform(0.0, 0.1, n),
+        activity=g.uniform(0.02, 0.4, n),
+        lag=(1, 12),
+        liquidity=1.7,
+        value_noise=0.1,
+        price_noise=0.02,
+    )
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_returns_follow_the_aggregate_law(engine):
+    model = FarmerModel(**heterogeneous_kwargs(), rng=99, record_active=True)
+    model.run(3000, engine=engine)
+    frame = model.results()
+    sets = model.active_sets()
+    assert len(sets) == 3000
+    pred = aggregate_prediction(frame, sets, model.population)
+    r = frame["ret"].to_numpy()
+    scale = np.abs(r).max()
+    assert scale > 0.01  # the market moved
+    np.testing.assert_allclose(r, pred, rtol=1e-12, atol=1e-12 * scale)
+
+    # The recorded counts are the sizes of the recorded sets.
+    n_value = model.population.n_value
+    counts = np.array([(np.asarray(sets[n]) < n_value).sum() for n in range(1, 3001)])
+    sizes = np.array([len(sets[n]) for n in range(1, 3001)])
+    assert np.array_equal(frame["active_value"].to_numpy(), counts)
+    assert np.array_equal(frame["active_trend"].to_numpy(), sizes - counts)
+
+
+def test_aggregate_law_check_detects_a_wrong_sign():
+    """The law's check can fail: the paper's matrix sign (+Delta alpha) does not fit the run."""
+    model = FarmerModel(**heterogeneous_kwargs(), rng=99, record_active=True)
+    model.run(500, engine="agents")
+    frame = model.results()
+    pred = aggregate_prediction(frame, model.active_sets(), model.population)
+    r = frame["ret"].to_numpy()
+    wrong = pred.copy()
+    # Flip the sign of the -(a_vi - a_tf) r_n term by adding twice that term back.
+    pop = model.population
+    r_prev = np.concatenate([[0.0], r[:-1]])
+    d_alpha = np.array([
+        pop.alpha[s[s < pop.n_value]].sum() - pop.alpha[s[s >= pop.n_value]].sum()
+        for s in active_set_list(model)
+    ])
+    wrong += 2 * d_alpha * r_prev
+    assert np.abs(r - wrong).max() > 1e3 * np.abs(r - pred).max()
+
+
+# ---------------------------------------------------------------------------- Kesten process
+def batch_means_se(stat, x, n_batches=100):
+    """Standard error of ``stat(x)`` from the spread of ``stat`` over contiguous batches."""
+    batches = np.array_split(x, n_batches)
+    values = np.array([stat(b) for b in batches])
+    return values.std(ddof=1) / math.sqrt(n_batches)
+
+
+def autocorrelation(x, k):
+    d = x - x.mean()
+    return float(np.dot(d[:-k], d[k:]) / np.dot(d, d))
+
+
+def test_value_investors_only_is_the_kesten_process():
+    """N = 100, p = 0.05, alpha = 0.1: E[alpha_n] = 0.5, E[alpha_n^2] = 0.2975 (section 2.4)."""
+    n_traders, p, alpha, sigma = 100, 0.05, 0.1, 0.1
+    steps = 1_000_000
+    model = FarmerModel(n_traders, 0, capital=alpha, activity=p, liquidity=1.0,
+                        value_noise=sigma, rng=20240)
+    model.run(steps, engine="compiled")
+    frame = model.results()
+    r = frame["ret"].to_numpy()[100:]  # starting from r = 0, 100 steps forget the start
+    k = frame["active_value"].to_numpy()
+
+    m1 = alpha * n_traders * p
+    m2 = alpha**2 * (n_traders * p * (1 - p) + (n_traders * p) ** 2)
+    assert (m1, m2) == pytest.approx((0.5, 0.2975), rel=1e-12)
+
+    # K_n ~ Binomial(N, p), independent across steps.
+    se_k = math.sqrt(n_traders * p * (1 - p) / steps)
+    assert abs(k.mean() - n_traders * p) < 5 * se_k
+
+    # The innovations alpha_n eta_n are uncorrelated but conditionally heteroskedastic, so
+    # Bartlett's formula (iid innovations) is only a lower bound: take the standard error from
+    # batch means of the simulated series.
+    for lag, expected in ((1, -m1), (2, m1**2), (3, -(m1**3))):
+        rho = autocorrelation(r, lag)
+        se = batch_means_se(lambda b: autocorrelation(b, lag), r)
+        bartlett = math.sqrt(
+            sum((m1 ** abs(j + lag) * (-1) ** (j + lag) + m1 ** abs(j - lag) * (-1) ** (j - lag)
+                 - 2 * (-m1) ** abs(j) * expected) ** 2 for j in range(1, 200)) / r.size
+        )
+        assert se > 0.5 * bartlett  # the batch estimate is not implausibly small
+        assert abs(rho - expected) < 5 * se, (lag, rho, expected, se)
+
+    var_expected = sigma**2 * m2 / (1 - m2)
+    var = r.var()
+    se = batch_means_se(np.var, r)
+    assert abs(var - var_expected) < 5 * se, (var, var_expected, se)
+    # The test has power: the tolerance is a small fraction of the value.
+    assert 5 * se < 0.05 * var_expected
+
+
+# ---------------------------------------------------------------------------- always active
+@pytest.mark.parametrize("engine", ENGINES)
+def test_always_active_market_has_constant_coefficients(engine):
+    capital = [0.1, 0.2, 0.15, 0.05, 0.1, 0.02, 0.08]
+    lags = [1, 3, 3, 5]
+    lam = 1.3
+    model = FarmerModel(3, 4, capital=capital, activity=1.0, lag=lags, liquidity=lam,
+                        value_noise=0.1, rng=4, record_active=True)
+    model.run(2000, engine=engine)
+    frame = model.results()
+    a_vi = sum(capital[:3]) / lam
+    a_tf = sum(capital[3:]) / lam
+    big_a = {}
+    for c, theta in zip(capital[3:], lags):
+        big_a[theta] = big_a.get(theta, 0.0) + c / lam
+
+    eta = frame["eta"].to_numpy()
+    steps = len(frame)
+    r = np.zeros(steps + 1)  # r[n] = r_n, r_0 = 0
+    e = np.concatenate([[0.0], eta])
+    for n in range(steps):
+        past = sum(a * (r[n - theta] if n - theta >= 1 else 0.0) for theta, a in big_a.items())
+        r[n + 1] = -(a_vi - a_tf) * r[n] - past + a_vi * e[n]
+    got = frame["ret"].to_numpy()
+    np.testing.assert_allclose(got, r[1:], rtol=0, atol=1e-12 * np.abs(got).max())
+    assert (frame["active_value"] == 3).all() and (frame["active_trend"] == 4).all()
+    assert all(t.activations == 2000 for t in model.traders)
+    assert frame["xi"].eq(0.0).all()
+
+
+# ---------------------------------------------------------------------------- randomness
+def small(rng, **extra):
+    kwargs = dict(capital=0.1, activity=0.2, lag=(1, 10), price_noise=0.01, rng=rng)
+    kwargs.update(extra)
+    return FarmerModel(30, 30, **kwargs)
+
+
+def test_same_seed_same_run():
+    a, b = small(17), small(17)
+    a.run(400, engine="agents")
+    b.run(400, engine="agents")
+    assert_same_run(a, b)
+    assert a.seed == b.seed == 17
+
+
+def test_int_seed_equals_generator_of_that_seed():
+    gen = np.random.default_rng(17)
+    a, b = small(17), small(gen)
+    assert b.rng is gen  # the model draws from the caller's generator itself
+    assert b.seed is None
+    a.run(300, engine="agents")
+    b.run(300, engine="agents")
+    assert_same_run(a, b)
+
+
+def test_different_seeds_differ():
+    a, b = small(17), small(18)
+    a.run(300, engine="agents")
+    b.run(300, engine="agents")
+    assert not np.array_equal(a.results()["ret"], b.results()["ret"])
+    assert not np.array_equal(a.population.lag, b.population.lag)
+
+
+def test_no_seed_records_one_that_reproduces_the_run():
+    a = small(None)
+    assert isinstance(a.seed, int) and a.seed >= 0
+    b = small(a.seed)
+    a.run(300, engine="agents")
+    b.run(300, engine="agents")
+    assert_same_run(a, b)
+    assert small(None).seed != a.seed  # fresh entropy each time
+
+
+# ---------------------------------------------------------------------------- validation
+BAD_MODELS = [
+    # (args, kwargs, the parameter the message must name)
+    ((2, 3), dict(capital=-0.1), "capital"),
+    ((2, 3), dict(capital=math.nan), "capital"),
+    ((2, 3), dict(capital=math.inf), "capital"),
+    ((2, 3), dict(capital=[0.1, 0.1, 0.1, 0.1, -0.1]), "capital"),
+    ((2, 3), dict(capital="0.1"), "capital"),
+    ((2, 3), dict(activity=1.5), "activity"),
+    ((2, 3), dict(activity=-0.1), "activity"),
+    ((2, 3), dict(activity=math.nan), "activity"),
+    ((2, 3), dict(activity=[0.5, 0.5, math.nan, 0.5, 0.5]), "activity"),
+    ((2, 3), dict(lag=0), "lag"),
+    ((2, 3), dict(lag=1.5), "lag"),
+    ((2, 3), dict(lag=math.nan), "lag"),
+    ((2, 3), dict(lag=[1, 2, 2.5]), "lag"),
+    ((2, 3), dict(lag=(5, 2)), "lag"),
+    ((2, 3), dict(lag=(0, 3)), "lag"),
+    ((2, 3), dict(lag=(1, 2.5)), "lag"),
+    ((2, 3), dict(lag={"trend": 2}), "lag"),
+    ((2, 3), dict(capital=[0.1] * 4), "capital"),
+    ((2, 3), dict(activity=[0.5] * 6), "activity"),
+    ((2, 3), dict(lag=[1, 2]), "lag"),
+    ((2, 3), dict(lag=[1, 2, 3, 4, 5]), "lag"),
+    ((2, 3), dict(capital={"value": 0.1, "bogus": 0.2}), "capital"),
+    ((2, 3), dict(capital={"value": 0.1}), "capital"),
+    ((2, 3), dict(activity={"trend": 0.5}), "activity"),
+    ((2, 3), dict(capital={"value": [0.1], "trend": 0.2}), "capital"),
+    ((2, 3), dict(capital={"value": 0.1, "vi": 0.2, "trend": 0.1}), "capital"),
+    ((2, 3), dict(liquidity=0.0), "liquidity"),
+    ((2, 3), dict(liquidity=-1.0), "liquidity"),
+    ((2, 3), dict(liquidity=math.inf), "liquidity"),
+    ((2, 3), dict(liquidity=math.nan), "liquidity"),
+    ((2, 3), dict(value_noise=-0.1), "value_noise"),
+    ((2, 3), dict(value_noise=math.inf), "value_noise"),
+    ((2, 3), dict(price_noise=-0.1), "price_noise"),
+    ((2, 3), dict(price_noise=math.nan), "price_noise"),
+    ((-1, 3), {}, "value_investors"),
+    ((2, -3), {}, "trend_followers"),
+    ((2.5, 3), {}, "value_investors"),
+    ((2, 3.0), {}, "trend_followers"),
+    ((True, 3), {}, "value_investors"),
+    ((0, 0), {}, "value_investors, trend_followers"),
+    ((2, 3), dict(rng="abc"), "rng"),
+    ((2, 3), dict(rng=1.5), "rng"),
+    ((2, 3), dict(rng=-1), "rng"),
+    ((2, 3), dict(rng=np.random.RandomState(0)), "rng"),
+    ((2, 3), dict(divergence_threshold=0.0), "divergence_threshold"),
+    ((2, 3), dict(divergence_threshold=math.nan), "divergence_threshold"),
+]
+
+
+@pytest.mark.parametrize("args, kwargs, name", BAD_MODELS)
+def test_bad_parameters_raise_naming_the_parameter(args, kwargs, name):
+    with pytest.raises(ValueError, match="^" + name.replace("[", r"\[")) as info:
+        FarmerModel(*args, **kwargs)
+    # The message also shows what was given or expected, not just the name.
+    assert len(str(info.value)) > len(name) + 10
+
+
+@pytest.mark.parametrize("steps", [-1, 1.5, "10", None, True])
+def test_bad_steps_raise(steps):
+    model = small(1)
+    with pytest.raises(ValueError, match="^steps"):
+        model.run(steps)
+    assert model.steps == 0
+
+
+@pytest.mark.parametrize("engine", ["fast", None, "Agents", ""])
+def test_unknown_engine_raises(engine):
+    model = small(1)
+    with pytest.raises(ValueError, match="^engine"):
+        model.run(5, engine=engine)
+    assert model.steps == 0
+
+
+def test_run_zero_steps_does_nothing():
+    model = small(1)
+    state = model.rng.bit_generator.state
+    model.run(0)
+    assert model.steps == 0 and len(model.results()) == 0
+    assert model.rng.bit_generator.state == state
+
+
+# ---------------------------------------------------------------------------- heterogeneity
+def test_per_kind_mapping_sets_each_kind():
+    model = FarmerModel(3, 4, capital={"value": 0.1, "trend": 0.2},
+                        activity={"vi": 0.5, "tf": [0.1, 0.2, 0.3, 0.4]}, rng=0)
+    assert [t.capital for t in model.traders] == [0.1] * 3 + [0.2] * 4
+    assert [t.activity for t in model.traders] == [0.5] * 3 + [0.1, 0.2, 0.3, 0.4]
+    assert np.array_equal(model.population.capital, [0.1] * 3 + [0.2] * 4)
+    assert np.array_equal(model.population.alpha, model.population.capital / 1.0)
+    assert [type(t) for t in model.traders] == [ValueInvestor] * 3 + [TrendFollower] * 4
+
+
+def test_per_agent_sequences():
+    capital = [0.01, 0.02, 0.03, 0.04, 0.05]
+    activity = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+    model = FarmerModel(2, 3, capital=capital, activity=activity, lag=[7, 1, 3],
+                        liquidity=2.0, rng=0)
+    frame = model.trader_frame()
+    assert frame["capital"].tolist() == capital
+    assert frame["activity"].tolist() == activity.tolist()
+    assert frame["lag"].tolist() == [0, 0, 7, 1, 3]
+    assert frame["kind"].tolist() == ["value"] * 2 + ["trend"] * 3
+    assert [t.index for t in model.traders] == list(range(5))
+    assert np.array_equal(model.population.alpha, np.array(capital) / 2.0)
+    assert model.population.max_lag == 7
+
+
+def test_lag_range_is_drawn_from_the_generator():
+    seed, n_trend = 31, 300
+    model = FarmerModel(5, n_trend, lag=(3, 7), rng=seed)
+    lags = np.array([t.lag for t in model.traders[5:]])
+    assert lags.min() >= 3 and lags.max() <= 7
+    assert set(lags.tolist()) == {3, 4, 5, 6, 7}  # both ends are included
+    # The documented draw: Mesa's seed draw, then one integers(min, max + 1, size).
+    g = replay_generator(seed)
+    assert np.array_equal(lags, g.integers(3, 8, size=n_trend))
+    assert model.rng.bit_generator.state == g.bit_generator.state
+    again = FarmerModel(5, n_trend, lag=(3, 7), rng=seed)
+    assert np.array_equal(again.population.lag, model.population.lag)
+    other = FarmerModel(5, n_trend, lag=(3, 7), rng=seed + 1)
+    assert not np.array_equal(other.population.lag, model.population.lag)
+    assert set(FarmerModel(0, 20, lag=(4, 4), rng=1).population.lag.tolist()) == {4}
+
+
+def test_mesa_agent_sets_select_traders():
+    model = FarmerModel(10, 25, capital={"value": 0.1, "trend": [0.01 * i for i in range(25)]},
+                        lag=(1, 20), rng=3)
+    assert len(model.agents_by_type[TrendFollower]) == 25
+    assert len(model.agents_by_type[ValueInvestor]) == 10
+    assert len(model.agents_by_type[MarketMaker]) == 1
+    assert len(model.agents) == 36
+    slow = model.agents_by_type[TrendFollower].select(lambda a: a.lag > 10)
+    assert len(slow) == int((model.population.lag[10:] > 10).sum())
+    assert all(a.lag > 10 for a in slow)
+    rich = model.agents_by_type[TrendFollower].select(lambda a: a.capital > 0.195)
+    assert sorted(a.index for a in rich) == list(range(30, 35))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_books_are_consistent_after_a_run(engine):
+    model = FarmerModel(**heterogeneous_kwargs(seed=5, n_value=25, n_trend=35), rng=12,
+                        record_active=True)
+    model.run(1500, engine=engine)
+    frame = model.results()
+    activations = np.array([t.activations for t in model.traders])
+    assert activations.sum() == (frame["active_value"] + frame["active_trend"]).sum()
+    holdings = np.array([t.holdings for t in model.traders])
+    inventory = model.market_maker.inventory
+    assert inventory == pytest.approx(-holdings.sum(), abs=1e-12 * np.abs(holdings).sum())
+    np.testing.assert_allclose(frame["net_order"].cumsum().to_numpy()[-1], -inventory,
+                               rtol=1e-9)
+
+    # Rebuild every trader's book from the recorded sets and series (docs/model.md, step 5).
+    pop = model.population
+    r0 = np.concatenate([[0.0], frame["ret"].to_numpy()])
+    e0 = np.concatenate([[0.0], frame["eta"].to_numpy()])
+    level = np.exp(frame["price"].to_numpy())
+    hold = np.zeros(pop.n)
+    cash = np.zeros(pop.n)
+    count = np.zeros(pop.n, dtype=np.int64)
+    last = np.zeros(pop.n, dtype=np.int64)
+    for n, active in enumerate(active_set_list(model)):  # the step n -> n+1
+        vi = active < pop.n_value
+        back = n - pop.lag[active]
+        past = np.where(back >= 1, r0[np.maximum(back, 0)], 0.0)
+        omega = np.where(vi, -pop.capital[active] * (r0[n] - e0[n]),
+                         pop.capital[active] * (r0[n] - past))
+        # Orders are summed one by one in the recorded order (the market maker's fixed
+        # order), so the net order and the return are reproduced to the bit.
+        net = 0.0
+        for w in omega.tolist():
+            net += w
+        assert net == frame["net_order"].iat[n]
+        assert net / pop.liquidity + frame["xi"].iat[n] == r0[n + 1]
+        hold[active] += omega
+        cash[active] -= omega * level[n]
+        count[active] += 1
+        last[active] = n + 1
+    np.testing.assert_allclose(holdings, hold, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose([t.cash for t in model.traders], cash, rtol=1e-12, atol=1e-15)
+    assert np.array_equal(activations, count)
+    assert [t.last_active_step for t in model.traders] == last.tolist()
+    final = model.trader_frame()
+    assert final["active"].tolist() == (last == model.steps).tolist()
+    assert (final["order"][~final["active"]] == 0.0).all()
+
+
+def test_parameter_changes_take_effect_between_steps():
+    model = FarmerModel(5, 5, capital=0.1, activity=0.5, lag=2, rng=6)
+    model.run(50, engine="agents")
+    quiet = model.traders[0]
+    quiet.activity = 0.0
+    model.traders[7].capital = 0.3
+    model.traders[8].lag = 9
+    assert model.population.activity[0] == 0.0
+    assert model.population.capital[7] == 0.3
+    assert model.population.lag[8] == 9
+    before = quiet.activations
+    model.run(200, engine="agents")
+    model.run(1000, engine="compiled")
+    assert quiet.activations == before
+
+
+# ---------------------------------------------------------------------------- divergence
+def exploding(rng=7, **extra):
+    # r_{n+1} = -3 r_n + 3 eta_n: the Kesten multiplier is 3, deterministic and explosive.
+    return FarmerModel(2, 0, capital=1.5, activity=1.0, liquidity=1.0, value_noise=0.1,
+                       rng=rng, **extra)
+
+
+def first_divergence(seed, threshold, steps=1000):
+    """The step at which ``exploding(seed)`` passes ``threshold``, by replaying the draws."""
+    g = replay_generator(seed)
+    r = eta = p = 0.0
+    for n in range(1, steps + 1):
+        net = -1.5 * (r - eta) + -1.5 * (r - eta)
+        r = net / 1.0
+        eta = 0.1 * g.standard_normal()
+        p = p + r
+        if not abs(r) <= threshold:
+            return n, "ret", r
+        if not abs(p) <= threshold:
+            return n, "price", p
+    raise AssertionError("no divergence")
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("threshold", [DEFAULT_DIVERGENCE_THRESHOLD, 1e6])
+def test_divergence_stops_the_run_at_the_right_step(engine, threshold):
+    step, quantity, value = first_divergence(7, threshold)
+    model = exploding(divergence_threshold=threshold)
+    with pytest.raises(MarketDivergence) as info:
+        model.run(2000, engine=engine)
+    err = info.value
+    assert (err.step, err.quantity, err.threshold) == (step, quantity, threshold)
+    assert err.value == pytest.approx(value, rel=1e-9)
+    assert str(step) in str(err)
+    assert model.steps == step
+    frame = model.results()
+    assert len(frame) == step and frame.index[-1] == step
+    assert frame["ret"].iloc[-1] == err.value
+    assert abs(frame["ret"].iloc[-2]) <= threshold
+    assert model.diverged is err
+
+    # The market stays dead: a further run or step raises the same divergence.
+    for again in (lambda: model.run(10, engine=engine), model.step):
+        with pytest.raises(MarketDivergence) as info2:
+            again()
+        assert info2.value.step == step
+    assert len(model.results()) == step
+
+
+def test_divergence_of_the_price_first():
+    """A random-walk price passes a low threshold while each return stays below it."""
+    seed, threshold = 3, 0.5
+    model = FarmerModel(1, 0, capital=0.0, value_noise=0.0, price_noise=0.1, rng=seed,
+                        divergence_threshold=threshold)
+    g = replay_generator(seed)
+    p, expected = 0.0, None
+    for n in range(1, 10_000):
+        r = 0.0 / 1.0 + 0.1 * g.standard_normal()
+        p += r
+        assert abs(r) <= threshold  # true for this seed: the price passes first
+        if abs(p) > threshold:
+            expected = n
+            break
+    with pytest.raises(MarketDivergence) as info:
+        model.run(10_000, engine="compiled")
+    assert (info.value.step, info.value.quantity) == (expected, "price")
+    assert info.value.value == model.results()["price"].iloc[-1]
+
+
+def test_both_engines_diverge_identically():
+    a, b = exploding(rng=11, record_active=True), exploding(rng=11, record_active=True)
+    with pytest.raises(MarketDivergence) as ea:
+        a.run(5000, engine="agents")
+    with pytest.raises(MarketDivergence) as eb:
+        b.run(5000, engine="compiled")
+    assert (ea.value.step, ea.value.quantity, ea.value.value) == (
+        eb.value.step, eb.value.quantity, eb.value.value)
+    assert_same_run(a, b)
+
+
+def test_overflow_is_caught_at_the_first_step_past_the_threshold():
+    model = FarmerModel(2, 0, capital=1e308, activity=1.0, value_noise=0.1, rng=1)
+    with pytest.raises(MarketDivergence) as info:
+        model.run(100, engine="agents")
+    # r_1 = 0; r_2 = 2e308 * eta_1 is finite but far past 1e100.
+    assert (info.value.step, info.value.quantity) == (2, "ret")
+    assert math.isfinite(info.value.value)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: with divergence_threshold=inf an infinite return passes the check "
+    "`not abs(x) <= threshold` (market/model.py _check_divergence, market/_compiled.py "
+    "run_market); the run only stops one step later when the price becomes NaN"))
+@pytest.mark.parametrize("engine", ENGINES)
+def test_infinite_return_stops_the_run_even_without_a_threshold(engine):
+    model = FarmerModel(2, 0, capital=1e308, activity=1.0, value_noise=0.1, rng=1,
+                        divergence_threshold=math.inf)
+    with pytest.raises(MarketDivergence) as info:
+        model.run(100, engine=engine)
+    # r_2 ~ 1.6e307 is finite; r_3 = -inf is the first value that is not.
+    assert model.results()["ret"].iloc[2] == -math.inf
+    assert (info.value.step, info.value.quantity) == (3, "ret")
+
+
+# ---------------------------------------------------------------------------- collector
+def test_datacollector_is_a_mesa_collector_holding_the_results():
+    model = small(2)
+    model.run(120, engine="agents")
+    dc = model.datacollector
+    assert isinstance(dc, mesa.DataCollector)
+    assert_frames_identical(dc.get_model_vars_dataframe(), model.results())
+    frame = model.results()
+    assert list(frame.columns) == list(COLUMNS)
+    assert frame.index.name == "step"
+    assert frame.index.tolist() == list(range(1, 121))
+    assert np.array_equal(frame["mispricing"], frame["price"] - frame["value"])
+    np.testing.assert_allclose(frame["price"], frame["ret"].cumsum(), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(frame["value"], frame["eta"].cumsum(), rtol=1e-12, atol=1e-14)
+    # results() is a copy: editing it does not touch the model.
+    frame.loc[1, "price"] = 123.0
+    assert model.results().loc[1, "price"] != 123.0
+
+
+def test_long_compiled_run_stores_numpy_columns():
+    model = FarmerModel(50, 50, capital=0.05, activity=0.05, lag=(1, 30), rng=4)
+    model.run(300_000, engine="compiled")
+    vars_ = model.datacollector.model_vars
+    for name, (dtype, _) in COLUMNS.items():
+        assert isinstance(vars_[name], np.ndarray)
+        assert vars_[name].dtype == dtype and vars_[name].shape == (300_000,)
+    frame = model.results()
+    assert not (frame.dtypes == object).any()
+    assert frame.memory_usage(index=False).sum() == 9 * 8 * 300_000
+    assert_frames_identical(model.datacollector.get_model_vars_dataframe(), frame)
+
+
+def test_active_sets_need_record_active():
+    with pytest.raises(ValueError, match="record_active"):
+        small(1).active_sets()
+    model = small(1, record_active=True)
+    model.run(5, engine="agents")
+    sets = model.active_sets()
+    with pytest.raises(IndexError):
+        sets[0]
+    with pytest.raises(IndexError):
+        sets[6]
+
+
+def test_model_repr_names_the_population():
+    model = small(1)
+    model.run(3, engine="agents")
+    text = repr(model)
+    assert text.startswith("FarmerModel(steps=3") and "value_investors=30" in text
+    assert isinstance(model.results(), pd.DataFrame)
