@@ -67,7 +67,7 @@ import pandas as pd
 from market.population import Population, as_generator, build_population
 from market.sampler import ActivationSampler
 
-from ._lyapunov_kernels import MAX_TOTAL_ALPHA, largest_exponent_kernel, spectrum_kernel
+from market._compiled import MAX_TOTAL_ALPHA, largest_exponent_kernel, spectrum_kernel
 from ._results import Result, new_axes
 
 __all__ = [
@@ -291,7 +291,7 @@ class LyapunovSpectrumResult(Result):
         :math:`\\lambda_1 \\ge \\dots \\ge \\lambda_k` per step (up to sampling error);
         ``-inf`` where a diagonal entry of ``R`` vanished to working precision (a step that
         maps the direction into the span of the previous ones, e.g. ``A_n(theta_max) = 0``
-        makes ``J(n)`` singular; see ``analysis._lyapunov_kernels.SINGULAR_RTOL``).
+        makes ``J(n)`` singular; see ``market._compiled.SINGULAR_RTOL``).
     stderr : ndarray, shape (k,)
         Batch-means standard errors (NaN for infinite exponents or a single batch).
     steps, transient, dimension, k, batches : int

@@ -1,9 +1,38 @@
-"""Compiled (numba) twins of the market's hot loops.
+"""Compiled (numba) kernels: the activation sampler and everything that draws with it.
 
 Each function here restates, for speed, a rule whose reference lives in plain Python:
-:func:`sample_active` is :meth:`market.sampler.ActivationSampler.draw`. The tests hold each
-pair equal to the bit. Compiled with ``cache=True`` (a second process reuses the machine
-code) and without ``fastmath``, so floating-point operations happen in the order written.
+:func:`sample_active` is :meth:`market.sampler.ActivationSampler.draw`, :func:`run_market` is
+``FarmerModel._step`` repeated, and the Lyapunov kernels apply the homogeneous part of the
+aggregate law of ``docs/model.md``. The tests hold each pair equal (to the bit, or to a dense
+numpy reference at rounding level). Compiled with ``cache=True`` (a second process reuses the
+machine code) and without ``fastmath``, so floating-point operations happen in the order
+written.
+
+Why one file: numba checks a cached function against the time stamp of its own source file
+only, not of the functions it calls. A kernel in another file that calls
+:func:`sample_active` would keep running a stale copy of the sampler from its cache after the
+sampler changed, silently. Keeping every caller of the sampler here makes any change to the
+sampler invalidate all of them.
+
+Lyapunov kernels
+----------------
+Compiled (numba) kernels of :mod:`analysis.lyapunov`: the tangent dynamics of the market.
+
+The homogeneous part of the aggregate law (``docs/model.md``, paper section 2.5),
+
+    r_{n+1} = -(alpha^vi_n - alpha^tf_n) r_n - sum_theta A_n(theta) r_{n-theta},
+
+is the random companion map ``X_{n+1} = J(n) X_n`` on the window
+``X_n = (r_{n-theta_max}, ..., r_n)``. Applying ``J(n)`` shifts the window by one and computes
+one new component, so both kernels keep the window as a ring buffer and spend, per step, the
+cost of drawing the active set (:func:`market._compiled.sample_active`, the engine's own
+sampler, fed the same numpy Generator) plus one multiply-add per active trader. By linearity
+``sum_theta A_n(theta) r_{n-theta}`` is accumulated trader by trader, so ``A_n`` is never
+materialised and nothing costs O(theta_max) per step.
+
+Compiled with ``cache=True`` and without ``fastmath``: the arithmetic is done in the order
+written, which is what lets ``tests/analysis/test_lyapunov.py`` hold these kernels to a dense
+numpy reference at rounding level.
 """
 
 from __future__ import annotations
@@ -11,6 +40,7 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numpy as np
 
 ALWAYS = -1.0  # market.sampler.ALWAYS
 
@@ -157,3 +187,237 @@ def run_market(
     state[5] = net
     state[6] = inventory
     return status, done, rec_used
+
+
+# ----------------------------------------------------------------------------- Lyapunov
+#: A new component whose magnitude exceeds this triggers an immediate renormalisation. With
+#: every stored component at most ``BIG`` and the total normalised capital at most
+#: :data:`MAX_TOTAL_ALPHA`, one step cannot overflow a float64.
+BIG = 1e100
+#: Once the whole window (the last ``dim`` components) is below this, it is renormalised, so
+#: the vector never drifts into subnormal numbers where relative precision is lost.
+SMALL = 1e-100
+#: Upper bound on ``sum_i alpha_i`` accepted by the callers (see :data:`BIG`).
+MAX_TOTAL_ALPHA = 1e200
+#: In a QR step, a column whose part orthogonal to the previous ones is below this fraction
+#: of its norm lies in their span to working precision (an exactly singular ``J(n)``, e.g.
+#: ``A_n(theta_max) = 0``, leaves such a rounding-level residue): its ``log |R_jj|`` is -inf.
+SINGULAR_RTOL = 64 * np.finfo(np.float64).eps
+
+
+@nb.njit(cache=True)
+def _renormalise(buf, head, log_total):
+    """Scale the ring buffer to unit Euclidean norm.
+
+    Returns ``(log_total + log(norm), run)``, where ``run`` is the number of consecutive newest
+    components below :data:`SMALL` after the scaling, or ``(-inf, -1)`` when the vector is
+    exactly zero. The norm is computed as ``m * sqrt(sum (x / m)**2)`` with ``m = max |x|`` so
+    that squaring cannot overflow or underflow.
+    """
+    d = buf.size
+    m = 0.0
+    for j in range(d):
+        a = abs(buf[j])
+        if a > m:
+            m = a
+    if m == 0.0:
+        return -math.inf, -1
+    s = 0.0
+    for j in range(d):
+        y = buf[j] / m
+        s += y * y
+    norm = m * math.sqrt(s)
+    for j in range(d):
+        buf[j] /= norm
+    run = 0
+    idx = head
+    for _ in range(d):
+        if abs(buf[idx]) >= SMALL:
+            break
+        run += 1
+        idx -= 1
+        if idx < 0:
+            idx += d
+    return log_total + math.log(norm), run
+
+
+@nb.njit(cache=True)
+def largest_exponent_kernel(
+    rng, members, bin_ptr, bin_rate, accept, alpha, lag, x0, transient, checkpoints
+):
+    """Iterate one tangent vector and record its accumulated log growth.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Passed on to ``sample_active``; its state advances in place.
+    members, bin_ptr, bin_rate, accept : ndarray
+        The plan of a :class:`market.sampler.ActivationSampler`.
+    alpha : ndarray of float64
+        Normalised capital of every trader.
+    lag : ndarray of int64
+        Lag of every trader, 0 for value investors (this is how the kinds are told apart).
+    x0 : ndarray of float64, shape (dim,)
+        Initial tangent vector, oldest component first, unit norm.
+    transient : int
+        Steps iterated (and renormalised) before the log growth starts to count.
+    checkpoints : ndarray of int64
+        Strictly increasing counts of measured steps, the last being their total; the vector is
+        renormalised after each.
+
+    Returns
+    -------
+    cum : ndarray of float64
+        ``log ||J(transient + t) ... J(transient + 1) x||`` at each checkpoint ``t``, where ``x``
+        is the unit vector reached after the transient; ``-inf`` from the collapse on.
+    collapse : int
+        The number of steps (counting the transient) after which the vector was found exactly
+        zero, or -1.
+    """
+    d = x0.size
+    buf = x0.copy()
+    head = d - 1  # buf[(head - j) % d] holds r_{n-j}
+    active = np.empty(members.size, dtype=np.int64)
+    cum = np.full(checkpoints.size, -math.inf)
+    log_total = 0.0
+    run = 0
+    for j in range(d):
+        if abs(buf[d - 1 - j]) >= SMALL:
+            break
+        run += 1
+    total = transient + checkpoints[checkpoints.size - 1]
+    ck = 0
+    next_ck = transient + checkpoints[0]
+    for step in range(1, total + 1):
+        k = sample_active(rng, members, bin_ptr, bin_rate, accept, active)
+        a_vi = 0.0
+        a_tf = 0.0
+        lagged = 0.0
+        for j in range(k):
+            i = active[j]
+            a = alpha[i]
+            theta = lag[i]
+            if theta == 0:
+                a_vi += a
+            else:
+                a_tf += a
+                idx = head - theta
+                if idx < 0:
+                    idx += d
+                lagged += a * buf[idx]
+        new = -(a_vi - a_tf) * buf[head] - lagged
+        head += 1
+        if head == d:
+            head = 0
+        buf[head] = new  # overwrites r_{n-theta_max}, which has just been read
+        if abs(new) < SMALL:
+            run += 1
+        else:
+            run = 0
+        if step == transient or step == next_ck or abs(new) > BIG or run >= d:
+            log_total, run = _renormalise(buf, head, log_total)
+            if run < 0:
+                return cum, step
+            if step == transient:
+                log_total = 0.0
+            if step == next_ck:
+                cum[ck] = log_total
+                ck += 1
+                if ck < checkpoints.size:
+                    next_ck = transient + checkpoints[ck]
+    return cum, -1
+
+
+@nb.njit(cache=True)
+def spectrum_kernel(
+    rng, members, bin_ptr, bin_rate, accept, alpha, lag, q0, transient, batch_ends, every
+):
+    """Iterate ``k`` tangent vectors with QR re-orthonormalisation.
+
+    The rows of ``Q`` are a ring buffer over the window (row ``(head - j) % dim`` holds the
+    component of ``r_{n-j}``). A QR factorisation does not see the order of the rows (a row
+    permutation of ``Q R`` is ``(P Q) R``), so the ring is factorised as it lies.
+
+    Parameters
+    ----------
+    rng, members, bin_ptr, bin_rate, accept, alpha, lag
+        As in :func:`largest_exponent_kernel`.
+    q0 : ndarray of float64, shape (dim, k)
+        Orthonormal initial vectors, oldest component first.
+    transient : int
+        Steps iterated before the logs start to count.
+    batch_ends : ndarray of int64
+        Strictly increasing counts of measured steps closing each batch.
+    every : int
+        Re-orthonormalise after this many steps (and at the end of the transient and of every
+        batch, and whenever an entry exceeds :data:`BIG`).
+
+    Returns
+    -------
+    sums : ndarray of float64, shape (n_batches, k)
+        Sum over each batch of ``log |R_jj|`` (``-inf`` where a step was singular to working
+        precision, see :data:`SINGULAR_RTOL`).
+    """
+    d = q0.shape[0]
+    kk = q0.shape[1]
+    q = np.ascontiguousarray(q0.copy())
+    head = d - 1
+    active = np.empty(members.size, dtype=np.int64)
+    new = np.empty(kk)
+    col = np.empty(kk)
+    sums = np.zeros((batch_ends.size, kk))
+    total = transient + batch_ends[batch_ends.size - 1]
+    b = 0
+    since = 0
+    for step in range(1, total + 1):
+        k = sample_active(rng, members, bin_ptr, bin_rate, accept, active)
+        a_vi = 0.0
+        a_tf = 0.0
+        for c in range(kk):
+            new[c] = 0.0
+        for j in range(k):
+            i = active[j]
+            a = alpha[i]
+            theta = lag[i]
+            if theta == 0:
+                a_vi += a
+            else:
+                a_tf += a
+                idx = head - theta
+                if idx < 0:
+                    idx += d
+                for c in range(kk):
+                    new[c] += a * q[idx, c]
+        coef = -(a_vi - a_tf)
+        last = head
+        head += 1
+        if head == d:
+            head = 0
+        big = False
+        for c in range(kk):
+            v = coef * q[last, c] - new[c]
+            q[head, c] = v
+            if abs(v) > BIG:
+                big = True
+        since += 1
+        measured = step - transient
+        closes = measured > 0 and measured == batch_ends[b]
+        if since >= every or big or step == transient or closes:
+            for c in range(kk):
+                s = 0.0
+                for row in range(d):
+                    s += q[row, c] * q[row, c]
+                col[c] = math.sqrt(s)
+            qn, r = np.linalg.qr(q)
+            q[:, :] = qn
+            since = 0
+            if measured > 0:
+                for c in range(kk):
+                    rc = abs(r[c, c])
+                    if rc <= SINGULAR_RTOL * col[c]:
+                        sums[b, c] = -math.inf
+                    else:
+                        sums[b, c] += math.log(rc)
+            if closes:
+                b += 1
+    return sums
