@@ -1,4 +1,4 @@
-r"""Tail index of a sample: the Hill estimator, Hill plots and the choice of ``k`` (paper, appendix C).
+r"""Tail index of a sample: Hill estimator, Hill plots and the choice of ``k`` (paper, appendix C).
 
 Let :math:`X_{(1)} \ge X_{(2)} \ge \dots` be the decreasing order statistics of the positive
 values of the chosen tail (``|x|``, ``x`` or ``-x``). The Hill estimator on the ``k`` largest is
@@ -423,10 +423,8 @@ class AltHillResult(Result):
             f"{'theta':>8} {'k':>10} {'1/H':>10} {'std.err':>10}",
         ]
         for i in np.unique(np.linspace(0, self.theta.size - 1, 11).round().astype(int)):
-            a = self.alpha[i]
-            lines.append(
-                f"{self.theta[i]:>8.3f} {self.k[i]:>10d} {a:>10.4g} {a / math.sqrt(self.k[i]):>10.3g}"
-            )
+            a, k = self.alpha[i], self.k[i]
+            lines.append(f"{self.theta[i]:>8.3f} {k:>10d} {a:>10.4g} {a / math.sqrt(k):>10.3g}")
         return "\n".join(lines)
 
     def plot(self, ax=None, *, reference: float | None = None, reference_label: str | None = None,
@@ -624,7 +622,8 @@ class DoubleBootstrapDiagnostics(Result):
                                        (self.criterion2, self.n2, self.k2, "n2")):
             k = np.arange(1, crit.size + 1)
             idx = _plot_index(k.size, True)
-            (line,) = ax.plot(k[idx] / size, crit[idx], lw=1, label=f"Q(k), resamples of {name} = {size}")
+            (line,) = ax.plot(k[idx] / size, crit[idx], lw=1,
+                              label=f"Q(k), resamples of {name} = {size}")
             ax.plot([kmin / size], [crit[kmin - 1]], "o", color=line.get_color())
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -892,7 +891,8 @@ def ccdf_plot(x, tail_fit: TailIndexResult | None = None, ax=None, *, tail: str 
     tail = _check_tail(tail)
     if tail_fit is not None and tail_fit.tail != tail:
         raise ValueError(f"tail: the fit is of the {tail_fit.tail!r} tail, got tail={tail!r}")
-    if isinstance(max_points, bool) or not isinstance(max_points, numbers.Integral) or max_points < 2:
+    if (isinstance(max_points, bool) or not isinstance(max_points, numbers.Integral)
+            or max_points < 2):
         raise ValueError(f"max_points: expected an integer >= 2, got {max_points!r}")
     values, prob = ccdf(x, tail)
     arr = np.asarray(x, dtype=float)
