@@ -18,6 +18,22 @@ import mesa
 __all__ = ["MarketMaker"]
 
 
+def _check_liquidity(value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
+        math.isfinite(value) and value > 0
+    ):
+        raise ValueError(f"liquidity: expected a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _check_price_noise(value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
+        math.isfinite(value) and value >= 0
+    ):
+        raise ValueError(f"price_noise: expected a finite sigma_xi >= 0, got {value!r}")
+    return float(value)
+
+
 class MarketMaker(mesa.Agent):
     """One per model: liquidity ``lambda > 0`` and price noise ``sigma_xi >= 0``.
 
@@ -31,19 +47,32 @@ class MarketMaker(mesa.Agent):
 
     def __init__(self, model, liquidity: float, price_noise: float = 0.0):
         super().__init__(model)
-        if isinstance(liquidity, bool) or not isinstance(liquidity, numbers.Real) or not (
-            math.isfinite(liquidity) and liquidity > 0
-        ):
-            raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}")
-        if isinstance(price_noise, bool) or not isinstance(price_noise, numbers.Real) or not (
-            math.isfinite(price_noise) and price_noise >= 0
-        ):
-            raise ValueError(f"price_noise: expected a finite sigma_xi >= 0, got {price_noise!r}")
-        self.liquidity = float(liquidity)
-        self.price_noise = float(price_noise)
+        self._liquidity = _check_liquidity(liquidity)
+        self._price_noise = _check_price_noise(price_noise)
         self.net_order = 0.0
         self.inventory = 0.0
         self.last_noise = 0.0
+
+    @property
+    def liquidity(self) -> float:
+        """``lambda > 0``; may be changed between steps (validated)."""
+        return self._liquidity
+
+    @liquidity.setter
+    def liquidity(self, value):
+        self._liquidity = _check_liquidity(value)
+        notify = getattr(self.model, "_parameters_changed", None)
+        if notify is not None:
+            notify()
+
+    @property
+    def price_noise(self) -> float:
+        """``sigma_xi >= 0``; may be changed between steps (validated)."""
+        return self._price_noise
+
+    @price_noise.setter
+    def price_noise(self, value):
+        self._price_noise = _check_price_noise(value)
 
     @staticmethod
     def net(orders) -> float:

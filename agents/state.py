@@ -42,7 +42,9 @@ class MarketState:
         return self.price - self.value
 
     def past_return(self, lag: int) -> float:
-        """``r_{n - lag}``, or 0.0 when ``n - lag < 1`` (before the first step)."""
+        """``r_{n - lag}``, or 0.0 when ``n - lag < 1`` (before the first step); ``lag >= 1``."""
+        if lag < 1:
+            raise ValueError(f"lag: expected an integer >= 1, got {lag!r}")
         j = self.step - lag
         return float(self._returns[j - 1]) if j >= 1 else 0.0
 

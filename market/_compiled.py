@@ -173,10 +173,10 @@ def run_market(
             rec_used += k
             rec_ptr[n + 1] = rec_used
         done += 1
-        if not abs(r) <= threshold:
+        if not (math.isfinite(r) and abs(r) <= threshold):
             status = DIVERGED_RET
             break
-        if not abs(price) <= threshold:
+        if not (math.isfinite(price) and abs(price) <= threshold):
             status = DIVERGED_PRICE
             break
     state[0] = price

@@ -150,6 +150,7 @@ class FarmerModel(mesa.Model):
     Examples
     --------
     >>> from market import FarmerModel
+    >>> from agents import TrendFollower
     >>> model = FarmerModel(5000, 5000, capital=0.08, activity=0.01, lag=(1, 100), rng=1)
     >>> model.run(1000, progress=False)
     >>> frame = model.results()          # price, value, ret, mispricing, ...
@@ -198,7 +199,7 @@ class FarmerModel(mesa.Model):
             liquidity=liquidity,
             rng=self.rng,
         )
-        self.value_noise = sigma_eta
+        self._value_noise = sigma_eta
         self.divergence_threshold = float(divergence_threshold)
         self.market_maker = MarketMaker(self, liquidity, price_noise)
         traders = []
@@ -254,6 +255,15 @@ class FarmerModel(mesa.Model):
         if self._sampler is None:
             self._sampler = ActivationSampler(self.population.activity)
         return self._sampler
+
+    @property
+    def value_noise(self) -> float:
+        """``sigma_eta``; may be changed between steps (validated)."""
+        return self._value_noise
+
+    @value_noise.setter
+    def value_noise(self, value):
+        self._value_noise = _noise("value_noise", value)
 
     @property
     def mispricing(self) -> float:
@@ -318,7 +328,7 @@ class FarmerModel(mesa.Model):
     def _check_divergence(self, step: int, r: float, price: float) -> None:
         threshold = self.divergence_threshold
         for quantity, value in (("ret", r), ("price", price)):
-            if not abs(value) <= threshold:  # also catches NaN
+            if not (math.isfinite(value) and abs(value) <= threshold):
                 self.diverged = MarketDivergence(step, quantity, value, threshold)
                 self.running = False
                 raise self.diverged
@@ -430,7 +440,7 @@ class FarmerModel(mesa.Model):
                 status, did, used = _compiled.run_market(
                     self.rng,
                     sampler.members, sampler.bin_ptr, sampler.bin_rate, sampler.accept,
-                    pop.n_value, pop.capital, pop.lag, pop.liquidity,
+                    pop.n_value, pop.capital, pop.lag, mm.liquidity,
                     mm.price_noise, self.value_noise, self.divergence_threshold,
                     state, self.steps, todo,
                     col("price"), col("value"), col("ret"), col("mispricing"),

@@ -160,8 +160,12 @@ def _float_array(name, value, n, allowed) -> np.ndarray:
     return arr.copy()
 
 
-def _per_kind(name, value, n_value, n_trend, expand):
-    """Apply ``expand(label, value, n)`` to a whole-population value or to a per-kind mapping."""
+def _per_kind(name, value, n_value, n_trend, expand, check):
+    """Apply ``expand(label, value, n)`` to a whole-population value or to a per-kind mapping.
+
+    ``check(label, array)`` validates each part; a scalar entry for a kind with no traders is
+    still checked (as one value), so that a bad value never passes silently.
+    """
     if isinstance(value, Mapping):
         parts = {}
         for key, sub in value.items():
@@ -176,10 +180,20 @@ def _per_kind(name, value, n_value, n_trend, expand):
         missing = [k for k, n in (("value", n_value), ("trend", n_trend)) if n and k not in parts]
         if missing:
             raise ValueError(f"{name}: per-kind mapping {value!r} has no entry for {missing}")
-        vi = expand(f"{name}['value']", parts["value"], n_value) if n_value else np.empty(0)
-        tf = expand(f"{name}['trend']", parts["trend"], n_trend) if n_trend else np.empty(0)
-        return np.concatenate([vi, tf])
-    return expand(name, value, n_value + n_trend)
+        out = []
+        for kind, n in (("value", n_value), ("trend", n_trend)):
+            if kind not in parts:
+                out.append(np.empty(0))
+                continue
+            label = f"{name}[{kind!r}]"
+            sub = parts[kind]
+            arr = expand(label, sub, n)
+            check(label, arr if n or not _is_scalar(sub) else expand(label, sub, 1))
+            out.append(arr)
+        return np.concatenate(out)
+    arr = expand(name, value, n_value + n_trend)
+    check(name, arr)
+    return arr
 
 
 def _check_range(name, arr, lo, hi, what):
@@ -201,9 +215,12 @@ def _lags(value, n_trend, rng) -> np.ndarray:
                 raise ValueError(f"lag: range bounds must be integers >= 1, got {value!r}")
         if lo > hi:
             raise ValueError(f"lag: range (min, max) needs min <= max, got {value!r}")
+        if n_trend == 0:
+            return np.empty(0, dtype=np.int64)
         return rng.integers(int(lo), int(hi) + 1, size=n_trend, dtype=np.int64)
     if _is_scalar(value) and not isinstance(value, bool):
-        arr = np.full(n_trend, value, dtype=float)
+        # Checked as one value, so that a bad lag fails even without trend followers.
+        arr = np.full(max(n_trend, 1), value, dtype=float)
     elif isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, (str, bytes)):
         try:
             arr = np.asarray(value, dtype=float)
@@ -220,7 +237,7 @@ def _lags(value, n_trend, rng) -> np.ndarray:
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise ValueError(f"lag: expected integers >= 1, got {float(arr[i])!r} (trend follower {i})")
-    return arr.astype(np.int64)
+    return arr[:n_trend].astype(np.int64)
 
 
 def build_population(
@@ -272,18 +289,18 @@ def build_population(
             label, v, n, f"{what}: a number, a per-agent sequence or a per-kind mapping"
         )
 
-    cap = _per_kind("capital", capital, n_value, n_trend, floats("capital >= 0"))
-    _check_range("capital", cap, 0.0, math.inf, "a finite capital >= 0")
-    act = _per_kind("activity", activity, n_value, n_trend, floats("activity in [0, 1]"))
-    _check_range("activity", act, 0.0, 1.0, "an activity probability in [0, 1]")
+    cap = _per_kind("capital", capital, n_value, n_trend, floats("capital >= 0"),
+                    lambda label, a: _check_range(label, a, 0.0, math.inf, "a finite capital >= 0"))
+    act = _per_kind("activity", activity, n_value, n_trend, floats("activity in [0, 1]"),
+                    lambda label, a: _check_range(label, a, 0.0, 1.0,
+                                                  "an activity probability in [0, 1]"))
 
     if isinstance(lag, Mapping):
         raise ValueError("lag: only trend followers have a lag; give it without a per-kind mapping")
     if isinstance(lag, tuple) and len(lag) == 2 and n_trend and rng is None:
         raise ValueError("rng: a lag range needs a generator to draw the lags from")
     lags = np.zeros(n_value + n_trend, dtype=np.int64)
-    if n_trend:
-        lags[n_value:] = _lags(lag, n_trend, None if rng is None else as_generator(rng))
+    lags[n_value:] = _lags(lag, n_trend, None if rng is None else as_generator(rng))
 
     if isinstance(liquidity, bool) or not isinstance(liquidity, numbers.Real):
         raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}")

@@ -251,3 +251,11 @@ def test_market_maker_repr(model):
     text = repr(mm)
     assert text.startswith("MarketMaker(") and "liquidity=2" in text
     assert "price_noise=0.5" in text and f"id={mm.unique_id}" in text
+
+
+def test_past_return_rejects_lags_below_one():
+    from agents import MarketState
+
+    state = MarketState(3, 0.0, 0.0, 0.1, 0.0, np.array([0.1, 0.2, 0.3]))
+    with pytest.raises(ValueError, match="lag"):
+        state.past_return(0)

@@ -148,11 +148,6 @@ def test_active_set_recording_grows_in_compiled_runs(monkeypatch):
         t.activations for t in b.traders)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: the compiled engine divides by the cached Population.liquidity "
-    "(market/model.py _run_compiled passes pop.liquidity) while the agent engine uses "
-    "market_maker.liquidity; assigning market_maker.liquidity neither invalidates the cache "
-    "nor is validated, so the two engines diverge"))
 def test_liquidity_change_reaches_both_engines():
     a, b = pair(dict(value_investors=20, capital=0.1, activity=0.5), seed=3)
     for model, engine in ((a, "agents"), (b, "compiled")):

@@ -583,10 +583,6 @@ def test_overflow_is_caught_at_the_first_step_past_the_threshold():
     assert math.isfinite(info.value.value)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: with divergence_threshold=inf an infinite return passes the check "
-    "`not abs(x) <= threshold` (market/model.py _check_divergence, market/_compiled.py "
-    "run_market); the run only stops one step later when the price becomes NaN"))
 @pytest.mark.parametrize("engine", ENGINES)
 def test_infinite_return_stops_the_run_even_without_a_threshold(engine):
     model = FarmerModel(2, 0, capital=1e308, activity=1.0, value_noise=0.1, rng=1,
@@ -648,3 +644,28 @@ def test_model_repr_names_the_population():
     text = repr(model)
     assert text.startswith("FarmerModel(steps=3") and "value_investors=30" in text
     assert isinstance(model.results(), pd.DataFrame)
+
+
+@pytest.mark.parametrize("kw, name", [
+    (dict(lag=0), "lag"),
+    (dict(lag=(5, 2)), "lag"),
+    (dict(lag=1.5), "lag"),
+    (dict(capital={"value": 0.1, "trend": -1.0}), "capital"),
+    (dict(activity={"value": 0.1, "trend": 2.0}), "activity"),
+])
+def test_bad_values_for_an_absent_kind_still_raise(kw, name):
+    # No trend followers: their parameters are still checked, never silently ignored.
+    with pytest.raises(ValueError, match=name):
+        FarmerModel(3, 0, rng=1, **kw)
+
+
+def test_noise_and_liquidity_are_validated_after_construction():
+    model = FarmerModel(3, 2, rng=1)
+    with pytest.raises(ValueError, match="value_noise"):
+        model.value_noise = -0.1
+    with pytest.raises(ValueError, match="liquidity"):
+        model.market_maker.liquidity = 0.0
+    with pytest.raises(ValueError, match="price_noise"):
+        model.market_maker.price_noise = float("nan")
+    model.market_maker.liquidity = 2.0
+    assert model.population.liquidity == 2.0
