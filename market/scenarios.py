@@ -190,6 +190,17 @@ def value_investors(out=None, steps: int = 2_000_000, seeds: int = 4, seed: int 
 
 
 # ----------------------------------------------------------------------------- figures 2-4
+#: Lags at which the critical run's volatility autocorrelation is tabulated and its decay fitted
+#: (the fit uses every lag up to the first that falls inside the band).
+VOL_LAGS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000)
+
+
+def _taus(n: int) -> np.ndarray:
+    """About 50 log-spaced window lengths from 1 to min(10^5, n/100)."""
+    hi = max(2, min(100_000, n // 100))
+    return np.unique(np.round(np.logspace(0, math.log10(hi), 50)).astype(np.int64))
+
+
 def critical(out=None, steps: int = 1_000_000, seeds: int = 3, seed: int = 2002,
              lyapunov_steps: int = 1_000_000, quiet=False, **overrides) -> dict:
     """The paper's critical population: series, correlations, delta_1, tails and lambda_1."""
@@ -211,14 +222,23 @@ def critical(out=None, steps: int = 1_000_000, seeds: int = 3, seed: int = 2002,
         row = {"seed": s, "steps": int(r.size), "diverged": diverged,
                "returns": return_statistics(r)}
         if diverged is None and r.size > 1000:
-            facts = stylized_facts(r, rng=s)
-            delta = cumulative_variance(r, q=1.0)
+            vol_lags = tuple(x for x in VOL_LAGS if x < r.size // 10)
+            facts = stylized_facts(r, rng=s, vol_lags=vol_lags)
+            delta = cumulative_variance(r, q=1.0, taus=_taus(r.size))
             fit = delta.fit(tau_range=(10, max(11, min(1000, r.size // 100))))
             lyap = largest_lyapunov(model.population, steps=lyapunov_steps, rng=s)
+            # Past a few correlation times 1/|lambda_1| the increments of the cumulative |r|
+            # decorrelate, and delta_1 must fall as 1/tau if the memory is short.
+            long_lo = max(1000, math.ceil(3 / abs(lyap.exponent))) if lyap.exponent < 0 else 1000
+            long_hi = min(100_000, r.size // 100)
+            fit_long = delta.fit(tau_range=(long_lo, long_hi)) if long_hi >= 3 * long_lo else None
             m = frame["mispricing"].to_numpy()
             thin = m[:: max(1, m.size // 20000)]
             row.update({"stylized": facts.to_dict(), "beta_1": fit.beta,
                         "beta_1_stderr": fit.stderr, "beta_1_range": list(fit.tau_range),
+                        "beta_1_long": None if fit_long is None else fit_long.beta,
+                        "beta_1_long_stderr": None if fit_long is None else fit_long.stderr,
+                        "beta_1_long_range": None if fit_long is None else list(fit_long.tau_range),
                         "lyapunov": lyap.exponent, "lyapunov_stderr": lyap.stderr,
                         "mispricing_adf": adf_test(thin).statistic})
             if first is None:
@@ -243,6 +263,11 @@ def critical(out=None, steps: int = 1_000_000, seeds: int = 3, seed: int = 2002,
         "tail_lower_mean": tail_l, "tail_lower_se": tail_l_se,
         "beta_1_mean": _mean_se([x["beta_1"] for x in ok])[0],
         "beta_1_se": _mean_se([x["beta_1"] for x in ok])[1],
+        "beta_1_range": ok[0]["beta_1_range"] if ok else None,
+        "beta_1_long_mean": _mean_se([x["beta_1_long"] for x in ok])[0],
+        "beta_1_long_se": _mean_se([x["beta_1_long"] for x in ok])[1],
+        "beta_1_long_range": ok[0]["beta_1_long_range"] if ok else None,
+        "vol_fit_max_lag": [x["stylized"]["vol_fit_max_lag"] for x in ok],
         "lyapunov_mean": _mean_se([x["lyapunov"] for x in ok])[0],
         "lyapunov_se": _mean_se([x["lyapunov"] for x in ok])[1],
         "vol_acf_lag1_mean": _mean_se([x["stylized"]["vol_acf"][0] for x in ok])[0],
@@ -515,13 +540,22 @@ def _claims(s: dict) -> list[tuple[str, str, str, str]]:
                      "holds" if va > 3 * band else "does not hold"))
         decays = c["vol_decay"]
         rows.append(("volatility autocorrelation decays exponentially, not as a power law",
-                     "exponential", ", ".join(decays) or "n/a",
+                     "exponential", (", ".join(decays) or "n/a") + " (fits on lags 1.."
+                     + "/".join(str(x) for x in c["vol_fit_max_lag"]) + ")",
                      "holds" if decays and all(d == "exponential" for d in decays) else
                      "does not hold" if decays and all(d != "exponential" for d in decays) else
                      "mixed across seeds"))
         bm, bse = c["beta_1_mean"], c["beta_1_se"]
-        rows.append(("beta_1 from delta_1(tau) is close to 1 (short memory)", "≈ 1",
-                     _fmt(bm, bse), "holds" if abs(bm - 1) < 0.15 else "does not hold"))
+        bl, blse = c.get("beta_1_long_mean"), c.get("beta_1_long_se")
+        short_ok = abs(bm - 1) < 0.15
+        long_ok = bl is not None and math.isfinite(bl) and abs(bl - 1) < 0.15
+        ours = f"{_fmt(bm, bse)} on tau in {c['beta_1_range']}"
+        if bl is not None and math.isfinite(bl):
+            ours += f"; {_fmt(bl, blse)} on tau in {c['beta_1_long_range']}"
+        rows.append(("beta_1 from delta_1(tau) is close to 1 (short memory)", "≈ 1", ours,
+                     "holds" if short_ok and (long_ok or bl is None) else
+                     f"holds only on tau in {c['beta_1_long_range']}" if long_ok else
+                     "does not hold"))
         am, ase = c["acf_lag1_mean"], c["acf_lag1_se"]
         rows.append(("returns show no relevant autocorrelation", "≈ 0", f"lag-1 acf {_fmt(am, ase)}",
                      "holds" if abs(am) < 0.1 else "does not hold"))
