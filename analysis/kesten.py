@@ -84,12 +84,11 @@ import math
 import numbers
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from scipy.optimize import brentq
 from scipy.special import betaln, logsumexp
 
-from market._compiled import sample_active
+from market._compiled import active_capital_draws
 from market.population import Population, as_generator
 from market.sampler import ActivationSampler
 
@@ -811,17 +810,6 @@ def _exact_law(ga, gp, gn, floor: float) -> _Law:
                            dropped)
 
 
-@nb.njit(cache=True)
-def _activity_draws(rng, members, bin_ptr, bin_rate, accept, alpha, n_samples, out, buf):
-    """``out[j]`` = sum of ``alpha`` over the active set of draw ``j`` (the engine's sampler)."""
-    for j in range(n_samples):
-        k = sample_active(rng, members, bin_ptr, bin_rate, accept, buf)
-        total = 0.0
-        for t in range(k):
-            total += alpha[buf[t]]
-        out[j] = total
-
-
 def _sample_activity(rng, a, q, ga, gp, gn, n_samples: int) -> np.ndarray:
     """``n_samples`` independent draws of ``alpha_n`` (exact in law)."""
     out = np.empty(n_samples)
@@ -835,7 +823,7 @@ def _sample_activity(rng, a, q, ga, gp, gn, n_samples: int) -> np.ndarray:
         live = (a > 0) & (q > 0)
         sampler = ActivationSampler(np.where(live, q, 0.0))
         buf = np.empty(max(1, sampler.members.size), dtype=np.int64)
-        _activity_draws(rng, sampler.members, sampler.bin_ptr, sampler.bin_rate,
+        active_capital_draws(rng, sampler.members, sampler.bin_ptr, sampler.bin_rate,
                         sampler.accept, np.where(live, a, 0.0), n_samples, out, buf)
     return out
 

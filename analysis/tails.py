@@ -750,6 +750,10 @@ class TailIndexResult(Result):
 _METHODS = ("double_bootstrap", "sqrt")
 
 
+#: Below this many order statistics a double-bootstrap choice of k is treated as a failure.
+MIN_BOOTSTRAP_K = 10
+
+
 def tail_index(x, tail: str = "abs", k: int | None = None, method: str = "double_bootstrap",
                rng=None, n_boot: int = 200, epsilon: float = 0.1) -> TailIndexResult:
     """Estimate the tail index with the Hill estimator at an automatically chosen ``k``.
@@ -764,7 +768,10 @@ def tail_index(x, tail: str = "abs", k: int | None = None, method: str = "double
         ``"fixed"``).
     method : {"double_bootstrap", "sqrt"}
         How to choose ``k`` when it is not given: the double bootstrap of Danielsson, de Haan,
-        Peng and de Vries (2001) (module docstring), or ``floor(sqrt(n_tail))``.
+        Peng and de Vries (2001) (module docstring), or ``floor(sqrt(n_tail))``. When the
+        double bootstrap's premise visibly fails (its second-stage ``k2`` is not below ``k1``,
+        or it picks fewer than :data:`MIN_BOOTSTRAP_K` points), the ``sqrt`` rule is used
+        instead and :attr:`TailIndexResult.method` says why, with the diagnostics kept.
     rng : int or numpy.random.Generator, optional
         Source of the bootstrap resamples: required by the double bootstrap; with any method it
         also gives :attr:`TailIndexResult.bootstrap_stderr`.
@@ -802,6 +809,13 @@ def tail_index(x, tail: str = "abs", k: int | None = None, method: str = "double
             )
         k, diag = _double_bootstrap(gen, top, int(n_boot), float(epsilon))
         chosen = method
+        if k < MIN_BOOTSTRAP_K or diag.k2 >= diag.k1:
+            # The method rests on k2 < k1 (the second resample is smaller); when that fails,
+            # or the rule lands on a handful of points, its premise (a Hall-type second-order
+            # tail) does not describe the sample and k0 is noise. Say so, and fall back.
+            k = max(1, min(y.size - 1, math.isqrt(y.size)))
+            chosen = (f"sqrt (double bootstrap rejected: k1 = {diag.k1}, k2 = {diag.k2}, "
+                      f"k0 = {diag.k0_raw:.3g})")
     elif method == "sqrt":
         k = max(1, min(y.size - 1, math.isqrt(y.size)))
         chosen = method

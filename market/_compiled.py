@@ -73,6 +73,17 @@ def sample_active(rng, members, bin_ptr, bin_rate, accept, out):
     return k
 
 
+@nb.njit(cache=True)
+def active_capital_draws(rng, members, bin_ptr, bin_rate, accept, alpha, n_samples, out, buf):
+    """``out[j]`` = sum of ``alpha`` over the active set of draw ``j`` (for ``analysis.kesten``)."""
+    for j in range(n_samples):
+        k = sample_active(rng, members, bin_ptr, bin_rate, accept, buf)
+        total = 0.0
+        for t in range(k):
+            total += alpha[buf[t]]
+        out[j] = total
+
+
 # Status codes returned by run_market.
 DONE = 0
 DIVERGED_RET = 1

@@ -322,3 +322,22 @@ def test_bad_k_tail_and_options():
         tail_index(x[:40], rng=1)
     with pytest.raises(ValueError, match="max_points"):
         ccdf_plot(x, max_points=1)
+
+
+def test_double_bootstrap_failure_falls_back_to_sqrt_and_says_so(monkeypatch):
+    # Force the two stages to disagree with the method's premise (k2 >= k1): the choice must
+    # not be the degenerate k0 but the documented fallback, named in `method`.
+    import dataclasses
+
+    real = tails._double_bootstrap
+
+    def broken(rng, top, n_boot, epsilon):
+        k, diag = real(rng, top, n_boot, epsilon)
+        return 1, dataclasses.replace(diag, k2=diag.k1 + 5)
+
+    monkeypatch.setattr(tails, "_double_bootstrap", broken)
+    x = np.random.default_rng(5).pareto(2.0, 20_000) + 1.0
+    res = tails.tail_index(x, rng=1)
+    assert res.k == math.isqrt(x.size)
+    assert res.method.startswith("sqrt (double bootstrap rejected")
+    assert res.bootstrap is not None
