@@ -1,0 +1,374 @@
+"""``market.scenarios``: the paper's experiments at tiny sizes, their files and their numbers.
+
+Each scenario promises a folder (PNG figures, the CSV data behind them and a ``summary.json``
+holding every parameter, seed, version and statistic it reports) and a summary dict equal to
+that file. The numbers checked against known truth are the paper's published moments (section
+2.4: 0.95, 0.996598, 1.13478 for N = 1000, p = 9.5e-3, alpha = 0.1), the closed-form binomial
+moments, Kesten's equation ``E[alpha_n^mu] = 1`` (``docs/model.md``), and the simulated tail
+index against ``mu`` within the run's own reported uncertainty.
+
+The critical population is shrunk to 500 + 500 traders with ten times the activity (0.1): the
+expected number of active traders of each kind (N p = 50) and the expected active capital stay
+the paper's, so the market stays near its critical point, which is what the scenario is about.
+"""
+
+import json
+import math
+import re
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+from scipy import stats  # noqa: E402
+
+from market import FarmerModel, scenarios  # noqa: E402
+from market.io import to_jsonable  # noqa: E402
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+SMALL = dict(value_investors=500, trend_followers=500, activity=0.1)
+
+TINY = {
+    "kesten": dict(),
+    "value-investors": dict(steps=20_000, seeds=2),
+    "critical": dict(steps=10_000, seeds=2, lyapunov_steps=5_000, **SMALL),
+    "always-active": dict(steps=5_000, **SMALL),
+    "lyapunov": dict(steps=5_000, points=3, **SMALL),
+}
+
+#: The CSV files each scenario writes, with their columns (the index first).
+CSV_COLUMNS = {
+    "kesten": {"kesten_moments.csv": ["s", "log_moment"]},
+    "value-investors": {"fig1_alternative_hill.csv": ["theta", "k", "alpha"],
+                        "hill_plot.csv": ["k", "alpha"]},
+    "critical": {"fig2_series.csv": ["step", "price", "value", "ret"],
+                 "fig3_acf.csv": ["lag", "acf_returns", "acf_abs_returns", "band"],
+                 "fig4_delta.csv": ["tau", "delta_1"]},
+    "always-active": {"always_active_series.csv": ["step", "price", "value", "ret", "mispricing"]},
+    "lyapunov": {"lyapunov_grid.csv": ["vary", "value", "exponent", "stderr"]},
+}
+
+#: The keys each summary promises besides the common ones.
+SUMMARY_KEYS = {
+    "kesten": {"parameters", "binomial_moments", "activity_moments", "intervals", "interval_k",
+               "mu"},
+    "value-investors": {"parameters", "steps", "seeds", "kesten_mu", "tail_index_mean",
+                        "tail_index_se", "runs"},
+    "critical": {"parameters", "steps", "seeds", "tail_upper_mean", "beta_1_mean",
+                 "lyapunov_mean", "runs"},
+    "always-active": {"parameters", "steps", "seed", "spectral_radius", "returns"},
+    "lyapunov": {"parameters", "steps", "seed", "grid", "critical_capital",
+                 "critical_capital_stderr"},
+}
+COMMON_KEYS = {"scenario", "versions", "wall_seconds", "figures"}
+
+#: The verdicts REPORT.md may give (the task's fixed vocabulary).
+VERDICT = re.compile(r"^(holds|does not hold|holds only .+|mixed .+)$")
+VERDICT_PREFIX = re.compile(r"^(holds|does not hold|mixed)\b")
+
+
+def _jsonable(summary: dict) -> dict:
+    return json.loads(json.dumps(to_jsonable(summary)))
+
+
+def _without_wall(summary: dict) -> dict:
+    return {k: v for k, v in _jsonable(summary).items() if k != "wall_seconds"}
+
+
+def _se(values) -> float:
+    v = np.asarray(values, dtype=float)
+    return float(v.std(ddof=1) / math.sqrt(v.size))
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """``tiny(name) -> (folder, summary)``: each scenario run once at its tiny size."""
+    cache = {}
+
+    def run(name):
+        if name not in cache:
+            out = tmp_path_factory.mktemp(name)
+            func = scenarios.SCENARIOS[name][0]
+            cache[name] = (out, func(out, quiet=True, **TINY[name]))
+        return cache[name]
+
+    return run
+
+
+# ---------------------------------------------------------------------------- files
+@pytest.mark.parametrize("name", list(TINY))
+def test_scenario_writes_the_files_it_promises(tiny, name):
+    out, summary = tiny(name)
+    figures = summary["figures"]
+    assert figures, "every scenario draws at least one figure"
+    for fig in figures:
+        path = out / fig
+        assert path.is_file(), fig
+        assert path.read_bytes()[:8] == PNG_SIGNATURE, fig
+        assert path.stat().st_size > 1000, fig
+    for csv, columns in CSV_COLUMNS[name].items():
+        frame = pd.read_csv(out / csv)
+        assert list(frame.columns) == columns, csv
+        assert len(frame) > 0, csv
+        assert frame.select_dtypes("number").notna().any().all(), csv
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk == _jsonable(summary)
+    missing = (SUMMARY_KEYS[name] | COMMON_KEYS) - set(on_disk)
+    assert not missing
+    assert on_disk["scenario"] == name
+    assert on_disk["wall_seconds"] > 0
+    assert on_disk["versions"]["numpy"] == np.__version__
+    # Atomic writes leave no temporary file behind; nothing unpromised is written.
+    expected = set(figures) | set(CSV_COLUMNS[name]) | {"summary.json"}
+    assert {p.name for p in out.iterdir()} == expected
+
+
+@pytest.mark.parametrize("name", [
+    "kesten",
+    pytest.param("value-investors", marks=pytest.mark.xfail(strict=True, reason=(
+        "BUG: market/scenarios.py value_investors writes tail_ccdf.png without the CSV behind "
+        "it, although the module docstring promises 'the CSV data behind each figure'"))),
+    pytest.param("critical", marks=pytest.mark.xfail(strict=True, reason=(
+        "BUG: market/scenarios.py critical writes lyapunov_running.png without the CSV behind "
+        "it (the running estimate), although the module docstring promises one per figure"))),
+    "always-active",
+    "lyapunov",
+])
+def test_every_figure_has_its_data(tiny, name):
+    out, summary = tiny(name)
+    assert len(list(out.glob("*.csv"))) >= len(summary["figures"])
+
+
+@pytest.mark.parametrize("call", [
+    lambda out: scenarios.value_investors(out, steps=0, quiet=True),
+    lambda out: scenarios.value_investors(out, steps=1000, seeds=0, quiet=True),
+    lambda out: scenarios.critical(out, steps=-5, quiet=True),
+    lambda out: scenarios.critical(out, steps=1000, seeds=1.5, quiet=True),
+    lambda out: scenarios.always_active(out, steps=0),
+    lambda out: scenarios.lyapunov(out, steps=0, quiet=True),
+    lambda out: scenarios.paper(out, steps=0, quiet=True),
+    lambda out: scenarios.paper(out, steps=1000, seeds=0, quiet=True),
+    lambda out: scenarios.kesten(out, n=0),
+    lambda out: scenarios.kesten(out, p=1.5),
+])
+def test_bad_sizes_raise_before_writing(tmp_path, call):
+    out = tmp_path / "out"
+    with pytest.raises(ValueError):
+        call(out)
+    assert not out.exists() or not any(out.iterdir())
+
+
+# ---------------------------------------------------------------------------- kesten
+def test_kesten_reproduces_the_papers_moments(tiny):
+    _, s = tiny("kesten")
+    n, p, alpha = s["parameters"]["n"], s["parameters"]["p"], s["parameters"]["alpha"]
+    assert (n, p, alpha) == (1000, 9.5e-3, 0.1)
+    e = s["activity_moments"]
+    # Paper, section 2.4: printed to 2, 6 and 5 decimals. E[alpha^2] = 0.9965975 exactly, so
+    # the printed 0.996598 is a half rounded up: allow the half plus round-off.
+    for key, printed, decimals in (("E[alpha^1]", 0.95, 2), ("E[alpha^2]", 0.996598, 6),
+                                   ("E[alpha^3]", 1.13478, 5)):
+        assert abs(e[key] - printed) <= 0.5 * 10.0**-decimals + 1e-12, (key, e[key])
+    # Raw binomial moments in closed form.
+    m = n * p
+    closed = {"M1": m, "M2": m * (1 - p) + m**2,
+              "M3": m * (1 - 3 * p + 3 * m + 2 * p**2 - 3 * m * p + m**2)}
+    for key, value in closed.items():
+        assert s["binomial_moments"][key] == pytest.approx(value, rel=1e-12)
+        k = int(key[1])
+        assert e[f"E[alpha^{k}]"] == pytest.approx(alpha**k * value, rel=1e-12)
+    assert s["interval_k"] == 2
+    two = next(i for i in s["intervals"] if i["k"] == 2)
+    assert two["lower"] < alpha < two["upper"]
+    # Kesten's equation E[alpha_n^mu] = 1 (K_n = 0 contributes 0), with mu in [2, 3].
+    mu = s["mu"]
+    assert 2 <= mu <= 3
+    i = np.arange(1, n + 1)
+    assert np.sum(stats.binom.pmf(i, n, p) * (alpha * i) ** mu) == pytest.approx(1, abs=1e-8)
+
+
+# ---------------------------------------------------------------------------- value investors
+def test_value_investors_summary_is_consistent(tiny):
+    _, s = tiny("value-investors")
+    _, k = tiny("kesten")
+    assert s["kesten_mu"] == pytest.approx(k["mu"], rel=1e-12)
+    assert s["seeds"] == [2001, 2002] and s["steps"] == 20_000
+    assert [r["seed"] for r in s["runs"]] == s["seeds"]
+    assert all(r["steps"] == 20_000 and r["diverged"] is None for r in s["runs"])
+    alphas = [r["tail_index"] for r in s["runs"]]
+    assert s["tail_index_mean"] == pytest.approx(np.mean(alphas), rel=1e-12)
+    assert s["tail_index_se"] == pytest.approx(_se(alphas), rel=1e-12)
+    assert all(r["stderr"] > 0 and r["k"] >= 1 for r in s["runs"])
+
+
+@pytest.mark.parametrize("steps, seeds", [
+    (1_000_000, 2),
+    pytest.param(10_000_000, 4, marks=pytest.mark.slow),
+])
+def test_value_investors_tail_index_is_kestens_mu(steps, seeds):
+    """Figure 1: the Hill estimate of the tail of r equals Kesten's mu within its uncertainty.
+
+    The tolerance is three of the run's own standard errors: the larger of the across-seed
+    standard error and the typical per-run Hill standard error alpha / sqrt(k).
+    """
+    s = scenarios.value_investors(None, steps=steps, seeds=seeds, quiet=True)
+    assert all(r["diverged"] is None for r in s["runs"])
+    per_run = float(np.median([r["stderr"] for r in s["runs"]]))
+    tolerance = 3 * max(s["tail_index_se"], per_run)
+    gap = abs(s["tail_index_mean"] - s["kesten_mu"])
+    assert gap <= tolerance, (s["tail_index_mean"], s["tail_index_se"], per_run, s["kesten_mu"])
+
+
+# ---------------------------------------------------------------------------- critical
+def test_critical_summary_is_consistent(tiny):
+    _, s = tiny("critical")
+    assert s["parameters"] == {**scenarios.CRITICAL, **SMALL}
+    assert s["seeds"] == [2002, 2003] and s["diverged_runs"] == 0
+    runs = s["runs"]
+    assert all(r["steps"] == 10_000 and r["diverged"] is None for r in runs)
+    for key in ("beta_1", "lyapunov"):
+        values = [r[key] for r in runs]
+        assert s[f"{key}_mean"] == pytest.approx(np.mean(values), rel=1e-12)
+        assert s[f"{key}_se"] == pytest.approx(_se(values), rel=1e-12)
+    tails = [r["stylized"]["tail_upper"] for r in runs]
+    assert s["tail_upper_mean"] == pytest.approx(np.mean(tails), rel=1e-12)
+    assert all(t > 0 for t in tails)
+    assert all(r["lyapunov_stderr"] > 0 for r in runs)
+    # The figure 2 data is the first run's series, thinned: its first rows are the run's own.
+    out, _ = tiny("critical")
+    model = FarmerModel(**s["parameters"], rng=2002)
+    model.run(200, progress=False, engine="compiled")
+    head = pd.read_csv(out / "fig2_series.csv", index_col="step").iloc[:50]
+    frame = model.results()
+    assert head.index[0] == 1
+    np.testing.assert_allclose(head.to_numpy(), frame.loc[head.index, list(head.columns)],
+                               rtol=1e-12, atol=0)
+
+
+# ---------------------------------------------------------------------------- always active
+def test_always_active_spectral_radius_is_the_companion_roots(tiny):
+    """With p = 1 the returns are an AR(theta_max) with constant coefficients (docs/model.md):
+    r_{n+1} = -(a_vi - a_tf) r_n - sum_theta A(theta) r_{n-theta} + a_vi eta_n. Its spectral
+    radius is the largest root modulus of the characteristic polynomial."""
+    _, s = tiny("always-active")
+    params = s["parameters"]
+    assert params["activity"] == 1.0
+    assert params["capital"] == pytest.approx(scenarios.CRITICAL["capital"] * SMALL["activity"])
+    pop = FarmerModel(**params, rng=s["seed"]).population
+    a = pop.alpha
+    a_vi = a[: pop.n_value].sum()
+    A = np.bincount(pop.lag[pop.n_value:], weights=a[pop.n_value:], minlength=pop.max_lag + 1)
+    coefficients = np.concatenate([[1.0, a_vi - A.sum()], A[1:]])
+    radius = np.max(np.abs(np.roots(coefficients)))
+    assert s["spectral_radius"] == pytest.approx(radius, rel=1e-8)
+    assert s["spectral_radius"] < 1
+    assert s["diverged"] is None and s["returns"]["n"] == s["steps"]
+    # The paper's capital with activity 1 explodes (what the scenario reports in one line).
+    assert isinstance(s["paper_capital_with_activity_1"]["diverged_at_step"], int)
+
+
+# ---------------------------------------------------------------------------- lyapunov
+def test_lyapunov_critical_capital_lies_where_the_grid_changes_sign(tiny):
+    _, s = tiny("lyapunov")
+    c = s["parameters"]["capital"]
+    grid = pd.DataFrame(s["grid"])
+    assert len(grid) == 2 * TINY["lyapunov"]["points"]
+    caps = grid[grid["vary"] == "capital"]
+    np.testing.assert_allclose(caps["value"], np.linspace(0.5 * c, 1.5 * c, 3))
+    x, lam = caps["value"].to_numpy(), caps["exponent"].to_numpy()
+    assert lam[0] < 0 < lam[-1]
+    # Common random numbers: the root is inside the grid interval where lambda_1 changes sign.
+    j = int(np.flatnonzero(np.sign(lam[:-1]) != np.sign(lam[1:]))[0])
+    assert x[j] <= s["critical_capital"] <= x[j + 1]
+    assert 0 < s["critical_capital_stderr"] < x[j + 1] - x[j]
+
+
+# ---------------------------------------------------------------------------- determinism
+@pytest.mark.parametrize("name", ["value-investors", "critical", "lyapunov"])
+def test_same_seed_same_summary(tiny, tmp_path, name):
+    first_out, first = tiny(name)
+    again = scenarios.SCENARIOS[name][0](tmp_path, quiet=True, **TINY[name])
+    assert _without_wall(again) == _without_wall(first)
+    for csv in CSV_COLUMNS[name]:
+        assert (tmp_path / csv).read_bytes() == (first_out / csv).read_bytes(), csv
+
+
+# ---------------------------------------------------------------------------- paper
+PAPER_STEPS, PAPER_SEEDS = 3000, 2
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    return out, scenarios.paper(out, steps=PAPER_STEPS, seeds=PAPER_SEEDS, quiet=True)
+
+
+def _table(report: str) -> list[list[str]]:
+    """The rows of the claims table, each split into cells on unescaped pipes."""
+    lines = report.splitlines()
+    start = lines.index("| claim | paper | ours | verdict |")
+    assert re.fullmatch(r"\|(\s*:?-+:?\s*\|){4}", lines[start + 1])
+    rows = []
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]])
+    return rows
+
+
+def test_paper_writes_report_with_one_row_per_claim(paper_run):
+    out, summary = paper_run
+    report = (out / "REPORT.md").read_text()
+    rows = _table(report)
+    claims = summary["claims"]
+    assert len(rows) == len(claims) > 0
+    verdicts = [row[-1] for row in rows]
+    assert verdicts == [c["verdict"] for c in claims]
+    for v in verdicts:
+        assert VERDICT_PREFIX.match(v), v
+    assert json.loads((out / "summary.json").read_text()) == _jsonable(summary)
+    for name in scenarios.SCENARIOS:
+        sub = json.loads((out / name / "summary.json").read_text())
+        assert sub["scenario"] == name
+    sizes = json.loads((out / "value-investors" / "summary.json").read_text())
+    assert sizes["steps"] == PAPER_STEPS and len(sizes["seeds"]) == PAPER_SEEDS
+
+
+def test_paper_report_links_point_to_files(paper_run):
+    out, _ = paper_run
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (out / "REPORT.md").read_text())
+    assert links
+    for link in links:
+        assert not Path(link).is_absolute(), link
+        path = out / link
+        assert path.is_file() and path.read_bytes()[:8] == PNG_SIGNATURE, link
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: market/scenarios.py _report writes cells containing '|' (e.g. the claim "
+    "'volatility is clustered (|r| autocorrelated)' and 'acf of |r| at lag 1') unescaped, so "
+    "that markdown row has more than four cells; escape '|' as '\\|' inside cells"))
+def test_paper_report_rows_have_four_cells(paper_run):
+    out, _ = paper_run
+    rows = _table((out / "REPORT.md").read_text())
+    assert all(len(row) == 4 for row in rows), [row for row in rows if len(row) != 4]
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: market/scenarios.py _claims gives the critical-capital row the verdict "
+    "'does not hold (off by ...)', outside the vocabulary 'holds' / 'does not hold' / "
+    "'holds only ...' / 'mixed ...'; the offset belongs in the 'ours' column"))
+def test_paper_verdicts_use_the_fixed_vocabulary(paper_run):
+    out, _ = paper_run
+    s = {name: json.loads((out / name / "summary.json").read_text())
+         for name in scenarios.SCENARIOS}
+    # Force the critical-capital claim to fail, so the "does not hold" branch is exercised.
+    s["lyapunov"]["critical_capital"] = 0.09
+    s["lyapunov"]["critical_capital_stderr"] = 0.001
+    for _, _, _, verdict in scenarios._claims(s):
+        assert VERDICT.match(verdict), verdict

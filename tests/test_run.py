@@ -1,0 +1,298 @@
+"""The command line, ``run.py``: jobs, output files, exit statuses and atomic writes.
+
+The contract (``run.py``'s docstring and the house style): exit 0 on success, 2 on a bad
+argument with one line on stderr and never a traceback, 3 when the market diverged, in which
+case what was simulated is still written. Most tests call ``run.main`` in-process; a few run
+``python run.py`` in a subprocess to see the real exit status and stderr.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import run
+from market import scenarios
+from market.io import atomic_write
+
+ROOT = Path(run.__file__).resolve().parent
+
+SERIES_COLUMNS = ["price", "value", "ret", "mispricing", "net_order", "eta", "xi",
+                  "active_value", "active_trend"]
+
+#: A market that explodes: r_{n+1} = -3 r_n + 3 eta_n passes 1e100 after about 210 steps.
+DIVERGING = ["--value-investors", "2", "--capital", "1.5", "--activity", "1", "--steps", "1000",
+             "--seed", "1"]
+
+
+def call(capsys, *argv):
+    """``run.main(argv)`` -> (exit status, stdout, stderr); argparse exits become statuses."""
+    try:
+        code = run.main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(err: str):
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    assert lines[0].startswith("run.py")
+
+
+def simulate_args(out, *extra):
+    return ["simulate", "--steps", "2000", "--seed", "1", "--out", out, *extra]
+
+
+# ---------------------------------------------------------------------------- list
+def test_list_prints_every_job(capsys):
+    code, out, err = call(capsys, "list")
+    assert code == 0 and err == ""
+    listed = [line.split()[0] for line in out.splitlines() if line.strip()]
+    assert listed == list(run.JOBS)
+    assert set(listed) >= set(scenarios.SCENARIOS) | {"paper", "simulate", "bench"}
+    for job in listed:  # every listed job is a real command
+        code, help_text, _ = call(capsys, job, "--help")
+        assert code == 0 and "--json" in help_text
+
+
+# ---------------------------------------------------------------------------- simulate
+def test_simulate_writes_series_and_summary(capsys, tmp_path):
+    code, out, err = call(capsys, *simulate_args(tmp_path))
+    assert code == 0, err
+    assert err == ""
+    series = pd.read_csv(tmp_path / "series.csv", index_col=0)
+    assert list(series.columns) == SERIES_COLUMNS
+    assert len(series) == 2000
+    np.testing.assert_array_equal(series.index, np.arange(1, 2001))
+    assert np.isfinite(series.to_numpy()).all()
+
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["parameters"] == {
+        "value_investors": 1000, "trend_followers": 0, "capital": 0.1, "activity": 9.5e-3,
+        "lag": 1, "liquidity": 1.0, "value_noise": 0.1, "price_noise": 0.0}
+    assert summary["seed"] == 1
+    assert summary["steps_requested"] == summary["steps_run"] == 2000
+    assert summary["diverged"] is None
+    assert summary["versions"]["numpy"] == np.__version__
+    r = series["ret"].to_numpy()
+    stats = summary["returns"]
+    assert stats["n"] == 2000
+    assert stats["mean"] == pytest.approx(r.mean(), rel=1e-12)
+    assert stats["std"] == pytest.approx(r.std(), rel=1e-12)
+    assert (stats["min"], stats["max"]) == (r.min(), r.max())
+    assert summary["mean_active"]["value"] == pytest.approx(series["active_value"].mean())
+    for path in (tmp_path / "series.csv", tmp_path / "summary.json"):
+        assert str(path) in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["series.csv", "summary.json"]
+
+
+def test_simulate_json_prints_the_summary_file(capsys, tmp_path):
+    code, out, err = call(capsys, *simulate_args(tmp_path, "--json"))
+    assert code == 0, err
+    printed = json.loads(out)
+    assert printed.pop("files") == [str(tmp_path / "series.csv"), str(tmp_path / "summary.json")]
+    assert printed == json.loads((tmp_path / "summary.json").read_text())
+
+
+def test_same_seed_same_series(capsys, tmp_path):
+    for name, seed in (("a", 7), ("b", 7), ("c", 8)):
+        code, _, err = call(capsys, "simulate", "--steps", "2000", "--seed", seed,
+                            "--trend-followers", "100", "--lag", "1:10", "--out",
+                            tmp_path / name)
+        assert code == 0, err
+    a, b, c = ((tmp_path / n / "series.csv").read_bytes() for n in "abc")
+    assert a == b
+    assert a != c  # the seed matters, so the equality above is not vacuous
+
+
+def test_scenario_job_passes_sizes_and_prints_its_summary(capsys, tmp_path):
+    code, out, err = call(capsys, "value-investors", "--steps", 5000, "--seeds", 1, "--quiet",
+                          "--json", "--out", tmp_path)
+    assert code == 0, err
+    printed = json.loads(out)
+    assert printed == json.loads((tmp_path / "summary.json").read_text())
+    assert printed["steps"] == 5000 and printed["seeds"] == [2001]
+
+
+def test_kesten_job_takes_the_markets_parameters(capsys, tmp_path):
+    code, out, err = call(capsys, "kesten", "--n", 500, "--p", 0.02, "--alpha", 0.1, "--json",
+                          "--out", tmp_path)
+    assert code == 0, err
+    printed = json.loads(out)
+    assert printed["parameters"] == {"n": 500, "p": 0.02, "alpha": 0.1}
+    assert printed["activity_moments"]["E[alpha^1]"] == pytest.approx(500 * 0.02 * 0.1)
+
+
+# ---------------------------------------------------------------------------- bad arguments
+BAD_SIMULATE = [
+    (["--capital", "-1"], "capital"),
+    (["--activity", "2"], "activity"),
+    (["--trend-followers", "10", "--lag", "0"], "lag"),
+    (["--trend-followers", "10", "--lag", "5:1"], "lag"),
+    (["--lag", "0"], "lag"),  # validated even with no trend follower to use it
+    (["--lag", "5:1"], "lag"),
+    (["--lag", "1:x"], "lag"),
+    (["--steps", "-1"], "steps"),
+    (["--steps", "abc"], "steps"),
+    (["--value-investors", "0", "--trend-followers", "0"], "trader"),
+    (["--liquidity", "0"], "liquidity"),
+    (["--value-noise", "-0.1"], "value_noise"),
+    (["--capital", "value=0.1,bogus=2"], "bogus"),
+    (["--seed", "-1"], "seed"),
+    (["--engine", "fast"], "engine"),
+    (["--bogus"], "bogus"),
+]
+
+
+@pytest.mark.parametrize("extra, word", BAD_SIMULATE,
+                         ids=[" ".join(e) for e, _ in BAD_SIMULATE])
+def test_bad_simulate_argument_exits_2(capsys, tmp_path, extra, word):
+    out_dir = tmp_path / "out"
+    code, out, err = call(capsys, *simulate_args(out_dir), *extra)
+    assert code == 2
+    assert_one_line_error(err)
+    assert word in err
+    assert out == ""
+    assert not (out_dir / "series.csv").exists() and not (out_dir / "summary.json").exists()
+
+
+BAD_OTHER = [
+    ([], "job"),
+    (["nojob"], "nojob"),
+    (["list", "--bogus"], "bogus"),
+    (["kesten", "--n", "0"], "n:"),
+    (["kesten", "--p", "1.5"], "p:"),
+    (["value-investors", "--seeds", "0"], "seeds"),
+    (["critical", "--seeds", "0"], "seeds"),
+    (["paper", "--seeds", "0"], "seeds"),
+    (["critical", "--steps", "x"], "steps"),
+] + [([job, "--steps", "0"], "steps")
+     for job in ("paper", "value-investors", "critical", "always-active", "lyapunov")]
+
+
+@pytest.mark.parametrize("argv, word", BAD_OTHER,
+                         ids=[" ".join(a) or "<none>" for a, _ in BAD_OTHER])
+def test_bad_job_argument_exits_2(capsys, tmp_path, argv, word):
+    out_dir = tmp_path / "out"
+    extra = ["--out", str(out_dir)] if argv and argv[0] in run.JOBS and argv[0] != "bench" else []
+    code, out, err = call(capsys, *argv, *extra)
+    assert code == 2
+    assert_one_line_error(err)
+    assert word in err
+    assert out == ""
+    assert not out_dir.exists() or not any(out_dir.rglob("*"))
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: run.py main catches only ValueError, so an --out that cannot be a folder (an "
+    "existing file) ends in a FileExistsError traceback and status 1; catch OSError in main and "
+    "print one line"))
+def test_out_that_is_a_file_is_one_line_error(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    try:
+        code, _, err = call(capsys, *simulate_args(blocker))
+    except OSError as exc:
+        pytest.fail(f"OSError escaped run.main: {exc!r}")
+    assert code not in (0, None)
+    assert_one_line_error(err)
+    assert blocker.read_text() == "not a folder"
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: run.py bench accepts --repeats 0 (benchmarks.bench_engine.run does not validate "
+    "it); the benchmark child fails in statistics.median with a traceback and status 1. "
+    "Validate repeats >= 1 where it enters (run.py or bench_engine.run)"))
+def test_bench_repeats_zero_exits_2():
+    proc = subprocess.run([sys.executable, "run.py", "bench", "--quick", "--repeats", "0"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert_one_line_error(proc.stderr)
+
+
+# ---------------------------------------------------------------------------- divergence
+def test_divergence_exits_3_and_writes_what_was_simulated(capsys, tmp_path):
+    code, out, err = call(capsys, "simulate", *DIVERGING, "--out", tmp_path)
+    assert code == 3
+    assert_one_line_error(err)
+    assert "diverged" in err
+    series = pd.read_csv(tmp_path / "series.csv", index_col=0)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    step = summary["diverged"]["step"]
+    assert step == len(series) == summary["steps_run"] < 1000
+    assert summary["diverged"]["quantity"] in ("ret", "price")
+    # The last row is the step that crossed the threshold, and only that one.
+    r = series["ret"].to_numpy()
+    assert not (np.isfinite(r[-1]) and abs(r[-1]) <= 1e100)
+    assert np.all(np.abs(r[:-1]) <= 1e100)
+
+
+# ---------------------------------------------------------------------------- real process
+@pytest.mark.parametrize("argv, status", [
+    (["simulate", "--steps", "2000", "--seed", "1"], 0),
+    (["simulate", "--steps", "abc"], 2),
+    (["simulate", "--steps", "2000", "--capital", "-1"], 2),
+    (["critical", "--steps", "0"], 2),
+    (["simulate", *DIVERGING], 3),
+], ids=["ok", "argparse", "value-error", "scenario", "diverged"])
+def test_real_exit_status_and_stderr(tmp_path, argv, status):
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "run.py", *argv, "--out", str(tmp_path / "out")],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == status, proc.stderr
+    assert "Traceback" not in proc.stderr
+    if status == 0:
+        assert proc.stderr == ""
+        assert (tmp_path / "out" / "series.csv").is_file()
+    else:
+        assert_one_line_error(proc.stderr)
+    if status == 3:
+        assert (tmp_path / "out" / "summary.json").is_file()
+
+
+# ---------------------------------------------------------------------------- atomic writes
+class Boom(Exception):
+    pass
+
+
+def test_atomic_write_failure_leaves_nothing(tmp_path):
+    target = tmp_path / "sub" / "file.txt"
+    with pytest.raises(Boom):
+        with atomic_write(target) as handle:
+            handle.write("partial")
+            raise Boom
+    assert not target.exists()
+    assert list(target.parent.iterdir()) == []
+
+
+def test_atomic_write_failure_keeps_the_old_file(tmp_path):
+    target = tmp_path / "file.txt"
+    target.write_text("old")
+    for exc in (Boom, KeyboardInterrupt):
+        with pytest.raises(exc):
+            with atomic_write(target) as handle:
+                handle.write("new")
+                handle.flush()
+                raise exc
+        assert target.read_text() == "old"
+        assert [p.name for p in tmp_path.iterdir()] == ["file.txt"]
+
+
+def test_atomic_write_replaces_only_on_success(tmp_path):
+    target = tmp_path / "file.bin"
+    target.write_bytes(b"old")
+    with atomic_write(target, "wb") as handle:
+        handle.write(b"new")
+        handle.flush()
+        assert target.read_bytes() == b"old"  # readers see the old file until the rename
+    assert target.read_bytes() == b"new"
+    assert [p.name for p in tmp_path.iterdir()] == ["file.bin"]
