@@ -2,8 +2,8 @@
 """Command line of the linear random Farmer model: ``python run.py <job> [options]``.
 
 Thin over library calls that a notebook can make the same way: every job is a function of
-``market`` or ``analysis``. Exit status: 0 success, 2 bad argument (one line on stderr),
-3 the market diverged (what was simulated is still written).
+``market`` or ``analysis``. Exit status: 0 success, 2 bad argument or an output folder that cannot be written
+(one line on stderr), 3 the market diverged (what was simulated is still written).
 """
 
 from __future__ import annotations
@@ -120,6 +120,8 @@ def cmd_scenario(args) -> int:
 def cmd_bench(args) -> int:
     from benchmarks import run_all
 
+    if args.repeats < 1:
+        raise ValueError(f"repeats: expected an integer >= 1, got {args.repeats}")
     run_all(quick=args.quick, as_json=args.json, repeats=args.repeats)
     return 0
 
@@ -211,6 +213,9 @@ def main(argv=None) -> int:
         return args.func(args)
     except ValueError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGUMENT
+    except OSError as exc:
+        print(f"{parser.prog}: error: cannot write the output: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGUMENT
     except KeyboardInterrupt:
         print(f"{parser.prog}: interrupted", file=sys.stderr)

@@ -133,7 +133,7 @@ def value_investors(out=None, steps: int = 2_000_000, seeds: int = 4, seed: int 
                     quiet=False, **overrides) -> dict:
     """The value-investor-only market: tail index from the simulation against Kesten's ``mu``."""
     from analysis.kesten import kesten_exponent
-    from analysis.tails import alternative_hill, ccdf_plot, tail_index
+    from analysis.tails import alternative_hill, ccdf, ccdf_plot, tail_index
 
     _check_sizes(steps, seeds)
     start = time.perf_counter()
@@ -185,6 +185,10 @@ def value_investors(out=None, steps: int = 2_000_000, seeds: int = 4, seed: int 
         ccdf_plot(r, tail_fit=est, ax=ax)
         ax.set_title("Tail of |r|: empirical CCDF, fitted power law and a Gaussian")
         figs.append(_save(fig, out / "tail_ccdf.png"))
+        values, prob = ccdf(r)
+        pick = np.unique(np.round(np.logspace(0, math.log10(values.size), 2000)).astype(np.int64)) - 1
+        write_frame(out / "tail_ccdf.csv",
+                    pd.DataFrame({"abs_return": values[pick], "ccdf": prob[pick]}).set_index("abs_return"))
         summary["figures"] = figs
     return _finish(summary, out, start)
 
@@ -320,6 +324,8 @@ def critical(out=None, steps: int = 1_000_000, seeds: int = 3, seed: int = 2002,
         lyap.plot(ax=ax)
         ax.set_title(f"Largest Lyapunov exponent: {lyap.exponent:.2e} +- {lyap.stderr:.1e}")
         figs.append(_save(fig, out / "lyapunov_running.png"))
+        write_frame(out / "lyapunov_running.csv", pd.DataFrame(
+            {"step": lyap.running_steps, "running_exponent": lyap.running_exponent}).set_index("step"))
         summary["figures"] = figs
     return _finish(summary, out, start)
 
@@ -525,8 +531,8 @@ def _claims(s: dict) -> list[tuple[str, str, str, str]]:
     if ly is not None:
         cc, cse = ly["critical_capital"], ly["critical_capital_stderr"]
         rows.append(("critical capital at p = 0.01", "0.08",
-                     f"{_fmt(cc, cse, 4)}", "holds" if abs(cc - 0.08) <= max(3 * cse, 0.002) else
-                     f"does not hold (off by {cc - 0.08:+.3g})"))
+                     f"{_fmt(cc, cse, 4)} ({cc - 0.08:+.2g} from the paper's)",
+                     "holds" if abs(cc - 0.08) <= max(3 * cse, 0.002) else "does not hold"))
     if c.get("runs"):
         tu, tl = c["tail_upper_mean"], c["tail_lower_mean"]
         inside = all(2 <= t <= 4 for t in (tu, tl) if math.isfinite(t))
@@ -595,8 +601,11 @@ def _report(s: dict, elapsed: float) -> str:
         "| claim | paper | ours | verdict |",
         "|---|---|---|---|",
     ]
-    for claim, paper_val, ours, verdict in _claims(s):
-        lines.append(f"| {claim} | {paper_val} | {ours} | {verdict} |")
+    def cell(text):
+        return str(text).replace("|", "\\|")
+
+    for row in _claims(s):
+        lines.append("| " + " | ".join(cell(x) for x in row) + " |")
     a = s["always-active"]
     blow = a["paper_capital_with_activity_1"]
     lines += ["", "## Notes", "",

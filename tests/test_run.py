@@ -191,10 +191,6 @@ def test_bad_job_argument_exits_2(capsys, tmp_path, argv, word):
     assert not out_dir.exists() or not any(out_dir.rglob("*"))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: run.py main catches only ValueError, so an --out that cannot be a folder (an "
-    "existing file) ends in a FileExistsError traceback and status 1; catch OSError in main and "
-    "print one line"))
 def test_out_that_is_a_file_is_one_line_error(capsys, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
@@ -208,10 +204,6 @@ def test_out_that_is_a_file_is_one_line_error(capsys, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: run.py bench accepts --repeats 0 (benchmarks.bench_engine.run does not validate "
-    "it); the benchmark child fails in statistics.median with a traceback and status 1. "
-    "Validate repeats >= 1 where it enters (run.py or bench_engine.run)"))
 def test_bench_repeats_zero_exits_2():
     proc = subprocess.run([sys.executable, "run.py", "bench", "--quick", "--repeats", "0"],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)

@@ -45,10 +45,12 @@ TINY = {
 CSV_COLUMNS = {
     "kesten": {"kesten_moments.csv": ["s", "log_moment"]},
     "value-investors": {"fig1_alternative_hill.csv": ["theta", "k", "alpha"],
-                        "hill_plot.csv": ["k", "alpha"]},
+                        "hill_plot.csv": ["k", "alpha"],
+                        "tail_ccdf.csv": ["abs_return", "ccdf"]},
     "critical": {"fig2_series.csv": ["step", "price", "value", "ret"],
                  "fig3_acf.csv": ["lag", "acf_returns", "acf_abs_returns", "band"],
-                 "fig4_delta.csv": ["tau", "delta_1"]},
+                 "fig4_delta.csv": ["tau", "delta_1"],
+                 "lyapunov_running.csv": ["step", "running_exponent"]},
     "always-active": {"always_active_series.csv": ["step", "price", "value", "ret", "mispricing"]},
     "lyapunov": {"lyapunov_grid.csv": ["vary", "value", "exponent", "stderr"]},
 }
@@ -130,12 +132,8 @@ def test_scenario_writes_the_files_it_promises(tiny, name):
 
 @pytest.mark.parametrize("name", [
     "kesten",
-    pytest.param("value-investors", marks=pytest.mark.xfail(strict=True, reason=(
-        "BUG: market/scenarios.py value_investors writes tail_ccdf.png without the CSV behind "
-        "it, although the module docstring promises 'the CSV data behind each figure'"))),
-    pytest.param("critical", marks=pytest.mark.xfail(strict=True, reason=(
-        "BUG: market/scenarios.py critical writes lyapunov_running.png without the CSV behind "
-        "it (the running estimate), although the module docstring promises one per figure"))),
+    "value-investors",
+    "critical",
     "always-active",
     "lyapunov",
 ])
@@ -349,20 +347,12 @@ def test_paper_report_links_point_to_files(paper_run):
         assert path.is_file() and path.read_bytes()[:8] == PNG_SIGNATURE, link
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: market/scenarios.py _report writes cells containing '|' (e.g. the claim "
-    "'volatility is clustered (|r| autocorrelated)' and 'acf of |r| at lag 1') unescaped, so "
-    "that markdown row has more than four cells; escape '|' as '\\|' inside cells"))
 def test_paper_report_rows_have_four_cells(paper_run):
     out, _ = paper_run
     rows = _table((out / "REPORT.md").read_text())
     assert all(len(row) == 4 for row in rows), [row for row in rows if len(row) != 4]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: market/scenarios.py _claims gives the critical-capital row the verdict "
-    "'does not hold (off by ...)', outside the vocabulary 'holds' / 'does not hold' / "
-    "'holds only ...' / 'mixed ...'; the offset belongs in the 'ours' column"))
 def test_paper_verdicts_use_the_fixed_vocabulary(paper_run):
     out, _ = paper_run
     s = {name: json.loads((out / name / "summary.json").read_text())
