@@ -129,7 +129,7 @@ def kesten(out=None, n: int = 1000, p: float = 9.5e-3, alpha: float = 0.1, quiet
 
 
 # ----------------------------------------------------------------------------- figure 1
-def value_investors(out=None, steps: int = 2_000_000, seeds: int = 4, seed: int = 2001,
+def value_investors(out=None, steps: int = 4_000_000, seeds: int = 4, seed: int = 2001,
                     quiet=False, **overrides) -> dict:
     """The value-investor-only market: tail index from the simulation against Kesten's ``mu``."""
     from analysis.kesten import kesten_exponent
@@ -205,7 +205,7 @@ def _taus(n: int) -> np.ndarray:
     return np.unique(np.round(np.logspace(0, math.log10(hi), 50)).astype(np.int64))
 
 
-def critical(out=None, steps: int = 1_000_000, seeds: int = 3, seed: int = 2002,
+def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
              lyapunov_steps: int = 1_000_000, quiet=False, **overrides) -> dict:
     """The paper's critical population: series, correlations, delta_1, tails and lambda_1."""
     from analysis.correlations import autocorrelation, cumulative_variance
@@ -410,7 +410,7 @@ def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=True, *
 
 
 # ----------------------------------------------------------------------------- lyapunov
-def lyapunov(out=None, steps: int = 200_000, seed: int = 2004, points: int = 9, quiet=False,
+def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9, quiet=False,
              **overrides) -> dict:
     """Largest Lyapunov exponent against capital and against activity, with the critical point."""
     from analysis.lyapunov import critical_activity, critical_capital, largest_lyapunov
@@ -587,6 +587,55 @@ def _claims(s: dict) -> list[tuple[str, str, str, str]]:
     return rows
 
 
+def _differences(s: dict) -> list[str]:
+    """Explanations, from the measured numbers, of the claims that do not simply hold."""
+    out = []
+    c, ly = s["critical"], s.get("lyapunov")
+    lm = c.get("lyapunov_mean")
+    if lm is not None and math.isfinite(lm) and lm < 0:
+        per_se = [abs(x["lyapunov"]) / x["lyapunov_stderr"] for x in c["runs"]
+                  if "lyapunov" in x and x["lyapunov_stderr"] > 0]
+        text = (f"- **The critical point.** At c = 0.08 the largest Lyapunov exponent is "
+                f"{lm:.2g} per step, at least {min(per_se, default=math.nan):.0f} standard "
+                f"errors below zero in every run: the market is slightly "
+                f"subcritical, with a correlation time of about 1/|lambda_1| = {1 / abs(lm):.0f} "
+                "steps.")
+        if ly is not None:
+            text += (f" The zero crossing is at c* = {ly['critical_capital']:.4g} "
+                     f"(± {ly['critical_capital_stderr']:.1g}) at p = 0.01, and at "
+                     f"p* = {ly['critical_activity']:.4g} at c = 0.08 (figure "
+                     "`lyapunov/lyapunov_vs_parameters.png`): the paper's c = 0.08 lies "
+                     f"{100 * (1 - 0.08 / ly['critical_capital']):.1f}% below it. The paper does "
+                     "not say how it located its critical point.")
+        out.append(text)
+        bm, bl = c.get("beta_1_mean"), c.get("beta_1_long_mean")
+        rate, rate_se = _mean_se([x["stylized"]["vol_exp_rate"] for x in c["runs"]
+                                  if "stylized" in x])
+        if bl is not None and math.isfinite(bl):
+            out.append(
+                f"- **beta_1.** delta_1(tau) is nearly flat for tau below the correlation time "
+                f"(beta_1 = {bm:.2f} on {c['beta_1_range']}), which would read as long memory; "
+                f"past three correlation times it falls with beta_1 = {bl:.2f} on "
+                f"{c['beta_1_long_range']}, approaching the short-memory value 1 the paper "
+                f"reports. The volatility autocorrelation's fitted exponential rate is "
+                f"{_fmt(rate, rate_se, 2)} per step, against |lambda_1| = {abs(lm):.2g}: the "
+                "memory is short, as the paper concludes, but only beyond about a thousand "
+                "steps.")
+    a = s["always-active"]
+    if a.get("mispricing_adf") is not None and not a.get("mispricing_unit_root", True):
+        out.append(
+            f"- **Always active.** With constant coefficients, summing the aggregate law gives "
+            f"m_n = -v_n/(1 + alpha_vi) + a stationary part (alpha_vi = {a['alpha_vi']:g}); the "
+            f"regression of m_n on v_n recovers the slope ({a['mispricing_on_value_slope']:.4f} "
+            f"against {a['mispricing_on_value_slope_predicted']:.4f}), so the mispricing is a "
+            "random walk as the paper says, but one whose steps have only 1/(1 + alpha_vi) of "
+            "the value's standard deviation. Over the simulated length its stationary part "
+            "dominates and an ADF test on m_n alone rejects a unit root.")
+    if not out:
+        out.append("- Every claim checked holds as stated.")
+    return out
+
+
 def _report(s: dict, elapsed: float) -> str:
     lines = [
         "# Reproducing Carvalho (2001), \"The Dynamics of the Linear Random Farmer Model\"",
@@ -608,6 +657,8 @@ def _report(s: dict, elapsed: float) -> str:
         lines.append("| " + " | ".join(cell(x) for x in row) + " |")
     a = s["always-active"]
     blow = a["paper_capital_with_activity_1"]
+    lines += ["", "## Where we differ from the paper, and why", ""]
+    lines += _differences(s)
     lines += ["", "## Notes", "",
               f"- With the paper's c = {blow['capital']:g} and activity 1 the market explodes at "
               f"step {blow['diverged_at_step']}; the always-active scenario therefore uses "
