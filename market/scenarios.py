@@ -77,10 +77,11 @@ def _finish(summary: dict, out, start: float) -> dict:
     return summary
 
 
-def _run_model(params: dict, steps: int, seed: int) -> tuple[FarmerModel, dict | None]:
+def _run_model(params: dict, steps: int, seed: int,
+               progress: bool = False) -> tuple[FarmerModel, dict | None]:
     model = FarmerModel(**params, rng=seed)
     try:
-        model.run(steps, progress=False)
+        model.run(steps, progress=progress)
     except MarketDivergence as exc:
         return model, {"step": exc.step, "message": str(exc)}
     return model, None
@@ -346,7 +347,8 @@ def _companion_radius(pop) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(J))))
 
 
-def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=True, **overrides) -> dict:
+def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=False,
+                  **overrides) -> dict:
     """Every trader active at every step with the critical population's expected capital."""
     from analysis.stationarity import adf_test, variance_ratio
 
@@ -356,7 +358,8 @@ def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=True, *
     params = {**base, "activity": 1.0, "capital": base["capital"] * base["activity"]}
     # The paper's capital with activity 1 explodes at once: report it in one line.
     blow, blow_div = _run_model({**base, "activity": 1.0}, 5000, seed)
-    model, diverged = _run_model(params, steps, seed)
+    # 10^4 orders a step: about 0.2-0.3 ms each, so a bar unless quiet.
+    model, diverged = _run_model(params, steps, seed, progress=not quiet)
     frame = model.results()
     r = frame["ret"].to_numpy()
     m = frame["mispricing"].to_numpy()
@@ -681,7 +684,11 @@ def _report(s: dict, elapsed: float) -> str:
 
 def paper(out="results/paper", steps: int | None = None, seeds: int | None = None,
           quiet=False) -> dict:
-    """Run every scenario into ``out/<scenario>/`` and write ``out/REPORT.md``."""
+    """Run every scenario into ``out/<scenario>/`` and write ``out/REPORT.md``.
+
+    ``steps`` and ``seeds``, when given, replace each scenario's defaults (the always-active
+    run, whose every step asks all 10^4 traders, is capped at 50,000 steps).
+    """
     _check_sizes(steps, seeds)
     start = time.perf_counter()
     out = Path(out)
@@ -691,7 +698,7 @@ def paper(out="results/paper", steps: int | None = None, seeds: int | None = Non
     s["value-investors"] = value_investors(out / "value-investors", quiet=quiet, **scale, **many)
     s["critical"] = critical(out / "critical", quiet=quiet, **scale, **many,
                              **({} if steps is None else {"lyapunov_steps": steps}))
-    s["always-active"] = always_active(out / "always-active",
+    s["always-active"] = always_active(out / "always-active", quiet=quiet,
                                        **({} if steps is None else {"steps": min(steps, 50_000)}))
     s["lyapunov"] = lyapunov(out / "lyapunov", quiet=quiet,
                              **({} if steps is None else {"steps": steps}))
