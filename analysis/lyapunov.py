@@ -201,8 +201,8 @@ class LyapunovResult(Result):
         :attr:`stderr` to be trusted.
     renormalize_every : int
         Period (in steps) of the bookkeeping renormalisations (which are also the points of
-        the running estimate); the vector is renormalised in between whenever its new component
-        leaves ``[1e-100, 1e100]``.
+        the running estimate); in between, the vector is renormalised whenever its new
+        component exceeds ``1e100`` in magnitude or the whole window falls below ``1e-100``.
     collapsed : bool
         The tangent vector became exactly zero; the exponent is then ``-inf``.
     collapse_step : int or None

@@ -5,19 +5,13 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3) -> dic
     """Run the engine and analysis benchmarks side by side and print one table each."""
     import json
 
-    from . import bench_engine
+    from . import bench_analysis, bench_engine
 
     out = {"engine": bench_engine.run(quick=quick, repeats=repeats, echo=not as_json)}
-    try:
-        from . import bench_analysis
-    except ImportError as exc:  # pragma: no cover - only while the module is missing
-        out["analysis"] = {"error": f"analysis benchmarks unavailable: {exc}"}
-    else:
-        rows = bench_analysis.run(n=10**6 if quick else 10**7, repeats=repeats)
-        out["analysis"] = rows
-        if not as_json:
-            bench_analysis.print_table(rows) if hasattr(bench_analysis, "print_table") else print(
-                json.dumps(rows, indent=2))
+    rows = bench_analysis.run(n=10**6 if quick else 10**7, repeats=repeats)
+    out["analysis"] = rows
+    if not as_json:
+        bench_analysis.print_table(rows)
     if as_json:
         print(json.dumps(out, indent=2))
     return out

@@ -28,7 +28,6 @@ import json
 import statistics
 import sys
 import time
-import warnings
 
 import numpy as np
 
@@ -88,7 +87,9 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
         within target).
     """
     from analysis.correlations import autocorrelation, cumulative_variance, log_spaced_taus
-    from market.population import as_generator
+    from analysis.lyapunov import largest_lyapunov
+    from analysis.tails import alternative_hill
+    from market.population import as_generator, build_population
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 10 * ACF_LAGS:
         raise ValueError(f"n: expected an integer >= {10 * ACF_LAGS}, got {n!r}")
@@ -101,13 +102,8 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
     r = as_generator(seed).standard_t(3, n)
     rows = []
 
-    try:
-        from analysis.tails import alternative_hill
-    except ImportError as exc:
-        warnings.warn(f"skipping alternative_hill: {exc}", RuntimeWarning, stacklevel=2)
-    else:
-        rows.append(_measure("alternative_hill", n, TARGETS["alternative_hill"],
-                             lambda: alternative_hill(r), repeats))
+    rows.append(_measure("alternative_hill", n, TARGETS["alternative_hill"],
+                         lambda: alternative_hill(r), repeats))
 
     def both_acfs():
         autocorrelation(r, ACF_LAGS)
@@ -121,18 +117,12 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
                          TARGETS["cumulative_variance"],
                          lambda: cumulative_variance(r, 1.0, taus), repeats))
 
-    try:
-        from analysis.lyapunov import largest_lyapunov
-        from market.population import build_population
-    except ImportError as exc:
-        warnings.warn(f"skipping largest_lyapunov: {exc}", RuntimeWarning, stacklevel=2)
-    else:
-        population = build_population(5000, 5000, capital=0.08, activity=0.01, lag=(1, 100),
-                                      liquidity=1.0, rng=0)
-        rows.append(_measure("largest_lyapunov, critical population", steps,
-                             TARGETS["largest_lyapunov"],
-                             lambda: largest_lyapunov(population, steps=steps, rng=seed),
-                             repeats))
+    population = build_population(5000, 5000, capital=0.08, activity=0.01, lag=(1, 100),
+                                  liquidity=1.0, rng=0)
+    rows.append(_measure("largest_lyapunov, critical population", steps,
+                         TARGETS["largest_lyapunov"],
+                         lambda: largest_lyapunov(population, steps=steps, rng=seed),
+                         repeats))
     return rows
 
 

@@ -66,6 +66,16 @@ class ActiveSets:
         self._n += 1
         self.ptr[self._n] = self._used
 
+    @property
+    def used(self) -> int:
+        """Entries of ``indices`` in use."""
+        return self._used
+
+    def advance(self, steps: int, used: int) -> None:
+        """Declare ``steps`` more steps, ``ptr`` and ``indices`` written in place by an engine."""
+        self._n += steps
+        self._used = used
+
     def __getitem__(self, step: int) -> np.ndarray:
         if not 1 <= step <= self._n:
             raise IndexError(f"step {step} not recorded (1..{self._n})")

@@ -31,11 +31,19 @@ def atomic_write(path, mode: str = "w"):
     try:
         with os.fdopen(fd, mode) as handle:
             yield handle
+        # mkstemp makes the file private (0600); give it the mode an ordinary open would.
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_text(path, text: str) -> Path:

@@ -294,9 +294,7 @@ class FarmerModel(mesa.Model):
     def _step(self) -> None:
         rng = self.rng
         n = self.steps
-        state = MarketState(
-            n, self.price, self.value, self.ret, self.eta, self.datacollector.array("ret")
-        )
+        state = self.market_state()
         buf = self._active_buffer
         k = self.sampler.draw(rng, buf)
         active = buf[:k].tolist()
@@ -450,14 +448,13 @@ class FarmerModel(mesa.Model):
                     rec is not None,
                     rec.ptr if rec is not None else np.zeros(1, dtype=np.int64),
                     rec.indices if rec is not None else np.zeros(0, dtype=np.int64),
-                    rec._used if rec is not None else 0,
+                    rec.used if rec is not None else 0,
                     self._active_buffer, orders,
                 )
                 self.steps += did
                 self.datacollector.advance(did)
                 if rec is not None:
-                    rec._n += did
-                    rec._used = used
+                    rec.advance(did, used)
                 done += did
                 if bar is not None:
                     bar.update(did)
@@ -470,7 +467,7 @@ class FarmerModel(mesa.Model):
             (self.price, self.value, self.ret, self.eta, self.xi, self.net_order,
              mm.inventory) = (float(x) for x in state)
             mm.net_order, mm.last_noise = self.net_order, self.xi
-            n = self.datacollector._n
+            n = len(self.datacollector)
             if n:
                 self.active_value = int(col("active_value")[n - 1])
                 self.active_trend = int(col("active_trend")[n - 1])

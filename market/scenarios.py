@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -145,11 +146,11 @@ def value_investors(out=None, steps: int = 4_000_000, seeds: int = 4, seed: int 
     bar = _bar(seeds, quiet, "value-investors")
     for j in range(seeds):
         model, diverged = _run_model(params, steps, seed + j)
-        r = model.results()["ret"].to_numpy()
+        r = model.datacollector.model_vars["ret"]  # a view: no copy of the other columns
         est = tail_index(r, rng=seed + j)
         runs.append({"seed": seed + j, "steps": int(r.size), "diverged": diverged,
                      "tail_index": est.alpha, "stderr": est.stderr, "k": est.k,
-                     "returns": return_statistics(r)})
+                     "k_method": est.method, "returns": return_statistics(r)})
         if first is None:
             first = (r, est)
         if bar is not None:
@@ -187,9 +188,10 @@ def value_investors(out=None, steps: int = 4_000_000, seeds: int = 4, seed: int 
         ax.set_title("Tail of |r|: empirical CCDF, fitted power law and a Gaussian")
         figs.append(_save(fig, out / "tail_ccdf.png"))
         values, prob = ccdf(r)
-        pick = np.unique(np.round(np.logspace(0, math.log10(values.size), 2000)).astype(np.int64)) - 1
-        write_frame(out / "tail_ccdf.csv",
-                    pd.DataFrame({"abs_return": values[pick], "ccdf": prob[pick]}).set_index("abs_return"))
+        # Points evenly spaced on the log axis from the largest value down, as the figure draws.
+        pick = np.unique(np.round(np.geomspace(1, values.size, 2000)).astype(np.int64) - 1)
+        write_frame(out / "tail_ccdf.csv", pd.DataFrame(
+            {"abs_return": values[::-1][pick], "ccdf": prob[::-1][pick]}).set_index("abs_return"))
         summary["figures"] = figs
     return _finish(summary, out, start)
 
@@ -198,6 +200,9 @@ def value_investors(out=None, steps: int = 4_000_000, seeds: int = 4, seed: int 
 #: Lags at which the critical run's volatility autocorrelation is tabulated and its decay fitted
 #: (the fit uses every lag up to the first that falls inside the band).
 VOL_LAGS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000)
+
+#: Block-bootstrap replicates for the error of beta_1 on long windows.
+BOOTSTRAP = 100
 
 
 def _taus(n: int) -> np.ndarray:
@@ -222,32 +227,46 @@ def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
     for j in range(seeds):
         s = seed + j
         model, diverged = _run_model(params, steps, s)
-        frame = model.results()
-        r = frame["ret"].to_numpy()
+        series = model.datacollector.model_vars  # views: no copy of the columns
+        r = series["ret"]
         row = {"seed": s, "steps": int(r.size), "diverged": diverged,
                "returns": return_statistics(r)}
         if diverged is None and r.size > 1000:
             vol_lags = tuple(x for x in VOL_LAGS if x < r.size // 10)
-            facts = stylized_facts(r, rng=s, vol_lags=vol_lags)
+            # One rule for k in every seed and both tails: the double bootstrap's premise
+            # (k2 < k1) fails on some of these clustered tails, and averaging estimates made
+            # with different rules would mix estimators.
+            tail_k = max(10, math.isqrt(r.size // 2))
+            facts = stylized_facts(r, rng=s, vol_lags=vol_lags, tail_k=tail_k)
             delta = cumulative_variance(r, q=1.0, taus=_taus(r.size))
             fit = delta.fit(tau_range=(10, max(11, min(1000, r.size // 100))))
             lyap = largest_lyapunov(model.population, steps=lyapunov_steps, rng=s)
             # Past a few correlation times 1/|lambda_1| the increments of the cumulative |r|
-            # decorrelate, and delta_1 must fall as 1/tau if the memory is short.
+            # decorrelate, and delta_1 must fall as 1/tau if the memory is short. The OLS error
+            # ignores that delta_1 at neighbouring tau are dependent: a block bootstrap gives
+            # the error used in the report.
             long_lo = max(1000, math.ceil(3 / abs(lyap.exponent))) if lyap.exponent < 0 else 1000
             long_hi = min(100_000, r.size // 100)
-            fit_long = delta.fit(tau_range=(long_lo, long_hi)) if long_hi >= 3 * long_lo else None
-            m = frame["mispricing"].to_numpy()
+            fit_long = None
+            if long_hi >= 3 * long_lo:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # block length capped
+                    fit_long = delta.fit(tau_range=(long_lo, long_hi), bootstrap=BOOTSTRAP,
+                                         rng=s)
+            m = series["mispricing"]
             thin = m[:: max(1, m.size // 20000)]
-            row.update({"stylized": facts.to_dict(), "beta_1": fit.beta,
+            row.update({"stylized": facts.to_dict(), "tail_k": tail_k,
+                        "beta_1": fit.beta,
                         "beta_1_stderr": fit.stderr, "beta_1_range": list(fit.tau_range),
                         "beta_1_long": None if fit_long is None else fit_long.beta,
                         "beta_1_long_stderr": None if fit_long is None else fit_long.stderr,
+                        "beta_1_long_bootstrap_stderr":
+                            None if fit_long is None else fit_long.bootstrap_stderr,
                         "beta_1_long_range": None if fit_long is None else list(fit_long.tau_range),
                         "lyapunov": lyap.exponent, "lyapunov_stderr": lyap.stderr,
                         "mispricing_adf": adf_test(thin).statistic})
             if first is None:
-                first = (frame, facts, delta, fit, lyap)
+                first = (model.results(), facts, delta, fit, fit_long, lyap)
         runs.append(row)
         if bar is not None:
             bar.update(1)
@@ -271,6 +290,14 @@ def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
         "beta_1_range": ok[0]["beta_1_range"] if ok else None,
         "beta_1_long_mean": _mean_se([x["beta_1_long"] for x in ok])[0],
         "beta_1_long_se": _mean_se([x["beta_1_long"] for x in ok])[1],
+        "beta_1_long_bootstrap_stderr": [x["beta_1_long_bootstrap_stderr"] for x in ok],
+        "tail_runs": [{"seed": x["seed"], "k": x["tail_k"],
+                       "upper": x["stylized"]["tail_upper"],
+                       "upper_stderr": x["stylized"]["tail_upper_stderr"],
+                       "lower": x["stylized"]["tail_lower"],
+                       "lower_stderr": x["stylized"]["tail_lower_stderr"]} for x in ok],
+        "acf_inside_band": [x["stylized"]["acf_inside_band"] for x in ok],
+        "volatility_clustering": [x["stylized"]["volatility_clustering"] for x in ok],
         "beta_1_long_range": ok[0]["beta_1_long_range"] if ok else None,
         "vol_fit_max_lag": [x["stylized"]["vol_fit_max_lag"] for x in ok],
         "lyapunov_mean": _mean_se([x["lyapunov"] for x in ok])[0],
@@ -286,7 +313,7 @@ def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
     }
     if out is not None and first is not None:
         out = Path(out)
-        frame, facts, delta, fit, lyap = first
+        frame, facts, delta, fit, fit_long, lyap = first
         plt = _plt()
         title = (f"N_v = N_tf = {params['value_investors']}, c = {params['capital']:g}, "
                  f"p = {params['activity']:g}, lags {params['lag']}, seed {ok[0]['seed']}")
@@ -315,9 +342,12 @@ def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
             {"lag": acf_r.lags, "acf_returns": acf_r.acf, "acf_abs_returns": acf_a.acf,
              "band": acf_r.band}).set_index("lag"))
         fig, ax = plt.subplots(figsize=(6.5, 4.2))
-        delta.plot(ax=ax, fit=fit)
-        ax.set_title(f"Figure 4: delta_1(tau), beta_1 = {fit.beta:.3f} +- {fit.stderr:.3f} "
-                     f"on tau in {fit.tau_range}\n" + title, fontsize=9)
+        shown = fit_long if fit_long is not None else fit
+        delta.plot(ax=ax, fit=shown)
+        err = shown.bootstrap_stderr if math.isfinite(shown.bootstrap_stderr) else shown.stderr
+        ax.set_title(f"Figure 4: delta_1(tau), beta_1 = {shown.beta:.3f} +- {err:.3f} on tau in "
+                     f"{shown.tau_range} (below: {fit.beta:.2f} on {fit.tau_range})\n" + title,
+                     fontsize=8)
         figs.append(_save(fig, out / "fig4_delta.png"))
         write_frame(out / "fig4_delta.csv",
                     pd.DataFrame({"tau": delta.tau, "delta_1": delta.delta}).set_index("tau"))
@@ -332,6 +362,10 @@ def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
 
 
 # ----------------------------------------------------------------------------- always active
+#: Lagged differences of the long-lag ADF test of the always-active mispricing.
+ADF_LONG_LAGS = 200
+
+
 def _companion_radius(pop) -> float:
     """Spectral radius of the constant companion matrix when every trader is always active."""
     a = pop.alpha
@@ -383,7 +417,18 @@ def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=False,
         slope = float(np.polyfit(v, m, 1)[0])
         predicted = -1.0 / (1.0 + a_vi)
         adf_resid = adf_test(m - predicted * v)
-        summary.update({"mispricing_adf": adf_m.statistic, "mispricing_unit_root": not adf_m.stationary,
+        walk = predicted * v
+        rest = m - walk
+        # Delta m = Delta walk + Delta rest with var(Delta rest) >> var(Delta walk): an MA root
+        # near -1, where ADF with few lags over-rejects a unit root (Schwert 1989). Long lags
+        # absorb it.
+        long_lags = min(ADF_LONG_LAGS, m.size // 8)
+        adf_long = adf_test(m, lags=long_lags)
+        summary.update({"mispricing_adf": adf_m.statistic, "mispricing_adf_lags": adf_m.lags,
+                        "mispricing_unit_root": not adf_m.stationary,
+                        "mispricing_adf_long": adf_long.statistic,
+                        "mispricing_adf_long_lags": long_lags,
+                        "mispricing_unit_root_long": not adf_long.stationary,
                         "returns_adf": adf_r.statistic, "returns_stationary": adf_r.stationary,
                         "adf_critical_5pct": adf_m.critical_values["5%"],
                         "mispricing_variance_ratio": dict(zip(map(str, vr.horizons), vr.ratio)),
@@ -391,7 +436,10 @@ def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=False,
                         "mispricing_on_value_slope": slope,
                         "mispricing_on_value_slope_predicted": predicted,
                         "residual_adf": adf_resid.statistic,
-                        "residual_stationary": adf_resid.stationary})
+                        "residual_stationary": adf_resid.stationary,
+                        "walk_variance": float(np.var(walk)), "rest_variance": float(np.var(rest)),
+                        "walk_increment_variance": float(np.var(np.diff(walk))),
+                        "rest_increment_variance": float(np.var(np.diff(rest)))})
         if out is not None:
             out = Path(out)
             plt = _plt()
@@ -413,9 +461,13 @@ def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet=False,
 
 
 # ----------------------------------------------------------------------------- lyapunov
-def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9, quiet=False,
-             **overrides) -> dict:
-    """Largest Lyapunov exponent against capital and against activity, with the critical point."""
+def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
+             lag_draws: int = 3, quiet=False, **overrides) -> dict:
+    """Largest Lyapunov exponent against capital and against activity, with the critical point.
+
+    The grid uses one draw of the lags; the critical capital and activity are searched for
+    ``lag_draws`` independent draws and reported as mean and standard error across them.
+    """
     from analysis.lyapunov import critical_activity, critical_capital, largest_lyapunov
     from market.population import build_population
 
@@ -427,8 +479,8 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9, 
                             lag=params["lag"], liquidity=params["liquidity"], rng=seed).lag[nv:]
     caps = np.linspace(0.5 * params["capital"], 1.5 * params["capital"], points)
     acts = np.linspace(0.5 * params["activity"], 1.5 * params["activity"], points)
-    bar = _bar(2 * points + 2, quiet, "lyapunov")
-    rows = []
+    bar = _bar(2 * points + 2 * lag_draws, quiet, "lyapunov")
+    rows, errors = [], []
     for kind, grid in (("capital", caps), ("activity", acts)):
         for x in grid:
             kw = dict(capital=params["capital"], activity=params["activity"])
@@ -439,36 +491,62 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9, 
                          "stderr": res.stderr})
             if bar is not None:
                 bar.update(1)
-    crit_c = critical_capital(nv, nt, params["activity"], lags.tolist(),
-                              liquidity=params["liquidity"], steps=steps, rng=seed,
-                              bracket=(float(caps[0]), float(caps[-1])))
+    # The critical point depends on the lags drawn: search it for several independent lag
+    # draws and report the spread across draws (common random numbers within each search).
+    found_c, found_p = [], []
+    for d in range(lag_draws):
+        draw = lags if d == 0 else build_population(
+            nv, nt, lag=params["lag"], liquidity=params["liquidity"], rng=seed + d).lag[nv:]
+        try:
+            found_c.append(critical_capital(nv, nt, params["activity"], draw.tolist(),
+                                            liquidity=params["liquidity"], steps=steps,
+                                            rng=seed + d,
+                                            bracket=(float(caps[0]), float(caps[-1]))))
+            found_p.append(critical_activity(nv, nt, params["capital"], draw.tolist(),
+                                             liquidity=params["liquidity"], steps=steps,
+                                             rng=seed + d,
+                                             bracket=(float(acts[0]), float(acts[-1]))))
+        except ValueError as exc:  # no sign change inside the grid's range
+            errors.append(str(exc))
+        if bar is not None:
+            bar.update(2)
     if bar is not None:
-        bar.update(1)
-    crit_p = critical_activity(nv, nt, params["capital"], lags.tolist(),
-                               liquidity=params["liquidity"], steps=steps, rng=seed,
-                               bracket=(float(acts[0]), float(acts[-1])))
-    if bar is not None:
-        bar.update(1)
         bar.close()
+    def across(found):
+        values = [f.value for f in found]
+        if len(values) >= 2:
+            return _mean_se(values)
+        return (values[0], found[0].stderr) if values else (math.nan, math.nan)
+
+    c_mean, c_se = across(found_c)
+    p_mean, p_se = across(found_p)
     table = pd.DataFrame(rows)
     summary = {"scenario": "lyapunov", "parameters": params, "steps": steps, "seed": seed,
                "grid": rows,
-               "critical_capital": crit_c.value, "critical_capital_stderr": crit_c.stderr,
-               "critical_activity": crit_p.value, "critical_activity_stderr": crit_p.stderr,
+               "critical_capital": c_mean, "critical_capital_stderr": c_se,
+               "critical_capital_draws": [{"lag_seed": seed + d, "value": f.value,
+                                           "stderr": f.stderr} for d, f in enumerate(found_c)],
+               "critical_activity": p_mean, "critical_activity_stderr": p_se,
+               "critical_activity_draws": [{"lag_seed": seed + d, "value": f.value,
+                                            "stderr": f.stderr} for d, f in enumerate(found_p)],
+               "search_errors": errors,
                "paper": {"critical_capital": 0.08, "critical_activity": 0.01}}
     if out is not None:
         out = Path(out)
         write_frame(out / "lyapunov_grid.csv", table.set_index(["vary", "value"]))
         plt = _plt()
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-        for ax, kind, crit, paper_val in ((axes[0], "capital", crit_c, params["capital"]),
-                                          (axes[1], "activity", crit_p, params["activity"])):
+        for ax, kind, crit, paper_val in ((axes[0], "capital", (c_mean, c_se), params["capital"]),
+                                          (axes[1], "activity", (p_mean, p_se),
+                                           params["activity"])):
             t = table[table["vary"] == kind]
             ax.errorbar(t["value"], t["exponent"], yerr=2 * t["stderr"], fmt="o-", ms=3,
                         label="lambda_1 +- 2 se")
             ax.axhline(0, color="0.5", lw=0.8)
-            ax.axvline(crit.value, color="C3", ls="--",
-                       label=f"zero crossing {crit.value:.4g} +- {crit.stderr:.2g}")
+            if _ok(crit[0]):
+                ax.axvline(crit[0], color="C3", ls="--",
+                           label=f"zero crossing {_fmt(crit[0], crit[1], 4)} "
+                                 f"({len(found_c)} lag draws)")
             ax.axvline(paper_val, color="C2", ls=":", label=f"paper {paper_val:g}")
             ax.set_xlabel(kind)
             ax.set_ylabel("largest Lyapunov exponent")
@@ -498,8 +576,26 @@ def _fmt(x, se=None, digits=3):
     return text
 
 
+def _ok(*values) -> bool:
+    """True when every value is a finite number (a measured quantity)."""
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+
+
+NOT_MEASURED = "does not hold: not measured"
+
+
 def _claims(s: dict) -> list[tuple[str, str, str, str]]:
-    """(claim, paper's value, ours, verdict) for every claim the report checks."""
+    """(claim, paper's value, ours, verdict) for every claim the report checks.
+
+    The rules, claim by claim: published moments to the printed digits; ``mu`` within 0.1 of 2;
+    a simulated tail index within 2 standard errors (across seeds) of ``mu``; ``lambda_1 = 0``
+    within 3 standard errors in every run; the critical capital within 3 standard errors
+    (across lag draws) of 0.08, or else within half a unit of the paper's one printed digit;
+    tail indices in [2, 4] in every run and tail; clustering and decay shape as classified by
+    :func:`analysis.stylized.stylized_facts` in every run; ``beta_1`` within 2 standard errors
+    of 1; lag-1 return autocorrelation inside the +-1.96/sqrt(n) band in every run; ADF at 5%.
+    A quantity that could not be measured is never a "holds".
+    """
     rows = []
     k = s["kesten"]
     e = k["activity_moments"]
@@ -509,84 +605,142 @@ def _claims(s: dict) -> list[tuple[str, str, str, str]]:
                  "0.95, 0.996598, 1.13478",
                  f"{e['E[alpha^1]']:.6g}, {e['E[alpha^2]']:.6g}, {e['E[alpha^3]']:.6g}",
                  "holds" if digits_ok else "does not hold"))
-    rows.append(("alpha = 0.1 lies in I_{2,3}", "yes", f"I_{{{k['interval_k']},{(k['interval_k'] or 0) + 1}}}",
+    rows.append(("alpha = 0.1 lies in I_{2,3}", "yes",
+                 f"I_{{{k['interval_k']},{(k['interval_k'] or 0) + 1}}}",
                  "holds" if k["interval_k"] == 2 else "does not hold"))
     rows.append(("Kesten's mu is very close to 2", "≈ 2", f"{k['mu']:.4f}",
                  "holds" if abs(k["mu"] - 2) < 0.1 else "does not hold"))
+
     v = s["value-investors"]
-    tmean, tse = v["tail_index_mean"], v["tail_index_se"]
-    gap = abs(tmean - v["kesten_mu"])
-    ok = math.isfinite(tse) and gap <= 2 * tse
-    near2 = abs(tmean - 2) < 0.3
-    rows.append(("Figure 1: the (alternative) Hill plot of r has a plateau near 2 (= mu)",
-                 "≈ 2", f"{_fmt(tmean, tse)} over {len(v['seeds'])} seeds (mu = {v['kesten_mu']:.3f})",
-                 "holds" if ok else ("holds only roughly: within 0.3 of 2 but not within 2 se of mu"
-                                     if near2 else "does not hold")))
+    tmean, tse, mu = v["tail_index_mean"], v["tail_index_se"], v["kesten_mu"]
+    methods = sorted({x.get("k_method", "?") for x in v["runs"]})
+    if not _ok(tmean, tse):
+        verdict = NOT_MEASURED
+    elif abs(tmean - mu) <= 2 * tse:
+        verdict = "holds"
+    elif abs(tmean - 2) < 0.3:
+        verdict = f"holds only roughly: within 0.3 of 2 but {abs(tmean - mu) / tse:.1f} se from mu"
+    else:
+        verdict = "does not hold"
+    rows.append(("Figure 1: the tail index of r (Hill plot plateau) is near 2, Kesten's mu", "≈ 2",
+                 f"{_fmt(tmean, tse)} over {len(v['seeds'])} seeds (mu = {mu:.3f}; k by "
+                 + "; ".join(methods) + ")", verdict))
+
     c = s["critical"]
-    if c.get("lyapunov_mean") is not None and math.isfinite(c.get("lyapunov_mean", math.nan)):
-        lm, lse = c["lyapunov_mean"], c["lyapunov_se"]
-        per_run = [(x["lyapunov"], x["lyapunov_stderr"]) for x in c["runs"] if "lyapunov" in x]
+    ok_runs = [x for x in c.get("runs", []) if "stylized" in x]
+    per_run = [(x["lyapunov"], x["lyapunov_stderr"]) for x in ok_runs]
+    if per_run and all(_ok(x, e_) for x, e_ in per_run):
         zero_ok = all(abs(x) <= 3 * e_ for x, e_ in per_run)
         rows.append(("c = 0.08, p = 0.01 is the zero-Lyapunov (critical) point", "lambda_1 = 0",
-                     f"lambda_1 = {lm:.3g} (per run: " + ", ".join(f"{x:.2g} ± {e_:.1g}" for x, e_ in per_run) + ")",
+                     "lambda_1 per run: " + ", ".join(_fmt(x, e_, 2) for x, e_ in per_run),
                      "holds" if zero_ok else "does not hold"))
+    else:
+        rows.append(("c = 0.08, p = 0.01 is the zero-Lyapunov (critical) point", "lambda_1 = 0",
+                     "n/a", NOT_MEASURED))
     ly = s.get("lyapunov")
     if ly is not None:
         cc, cse = ly["critical_capital"], ly["critical_capital_stderr"]
+        draws = ly.get("critical_capital_draws", [])
+        if not _ok(cc, cse):
+            verdict = NOT_MEASURED
+        elif abs(cc - 0.08) <= 3 * cse:
+            verdict = "holds"
+        elif abs(cc - 0.08) <= 0.005:
+            verdict = "holds only to the paper's one printed digit (0.08 ± 0.005)"
+        else:
+            verdict = "does not hold"
+        offset = f" ({cc - 0.08:+.2g} from the paper's)" if _ok(cc) else ""
         rows.append(("critical capital at p = 0.01", "0.08",
-                     f"{_fmt(cc, cse, 4)} ({cc - 0.08:+.2g} from the paper's)",
-                     "holds" if abs(cc - 0.08) <= max(3 * cse, 0.002) else "does not hold"))
-    if c.get("runs"):
-        tu, tl = c["tail_upper_mean"], c["tail_lower_mean"]
-        inside = all(2 <= t <= 4 for t in (tu, tl) if math.isfinite(t))
+                     f"{_fmt(cc, cse, 4)} over {max(1, len(draws))} lag draws{offset}", verdict))
+    if ok_runs:
+        tails_ = [(t["upper"], t["lower"]) for t in c["tail_runs"]]
+        flat = [t for pair in tails_ for t in pair]
+        if not flat or not _ok(*flat):
+            verdict = NOT_MEASURED
+        elif all(2 <= t <= 4 for t in flat):
+            verdict = "holds"
+        elif (_ok(c["tail_upper_mean"], c["tail_lower_mean"])
+              and 2 <= c["tail_upper_mean"] <= 4 and 2 <= c["tail_lower_mean"] <= 4):
+            verdict = "holds only on average over seeds"
+        else:
+            verdict = "does not hold"
         rows.append(("critical run: return tails fat, index about 3 (2 to 4)", "≈ 3",
-                     f"upper {_fmt(tu, c['tail_upper_se'])}, lower {_fmt(tl, c['tail_lower_se'])}",
-                     "holds" if inside else "does not hold"))
+                     f"upper {_fmt(c['tail_upper_mean'], c['tail_upper_se'])}, lower "
+                     f"{_fmt(c['tail_lower_mean'], c['tail_lower_se'])} (Hill, k = sqrt(n/2) = "
+                     f"{c['tail_runs'][0]['k']}; per run: "
+                     + ", ".join(f"{_fmt(u)}/{_fmt(lo)}" for u, lo in tails_) + ")", verdict))
         va, vse = c["vol_acf_lag1_mean"], c["vol_acf_lag1_se"]
         band = 1.96 / math.sqrt(c["steps"])
+        clustered = c["volatility_clustering"]
         rows.append(("volatility is clustered (|r| autocorrelated)", "yes",
                      f"acf of |r| at lag 1: {_fmt(va, vse)} (band ±{band:.1g})",
-                     "holds" if va > 3 * band else "does not hold"))
+                     "holds" if clustered and all(clustered) else "does not hold"))
         decays = c["vol_decay"]
         rows.append(("volatility autocorrelation decays exponentially, not as a power law",
-                     "exponential", (", ".join(decays) or "n/a") + " (fits on lags 1.."
+                     "exponential", ", ".join(decays) + " (fits on lags 1.."
                      + "/".join(str(x) for x in c["vol_fit_max_lag"]) + ")",
-                     "holds" if decays and all(d == "exponential" for d in decays) else
-                     "does not hold" if decays and all(d != "exponential" for d in decays) else
+                     "holds" if all(d == "exponential" for d in decays) else
+                     "does not hold" if all(d != "exponential" for d in decays) else
                      "mixed across seeds"))
         bm, bse = c["beta_1_mean"], c["beta_1_se"]
         bl, blse = c.get("beta_1_long_mean"), c.get("beta_1_long_se")
-        short_ok = abs(bm - 1) < 0.15
-        long_ok = bl is not None and math.isfinite(bl) and abs(bl - 1) < 0.15
+        boots = [b for b in c.get("beta_1_long_bootstrap_stderr", []) if _ok(b)]
+        if _ok(bl) and not _ok(blse) and boots:
+            blse = float(np.mean(boots))  # one seed: the block-bootstrap error of that run
         ours = f"{_fmt(bm, bse)} on tau in {c['beta_1_range']}"
-        if bl is not None and math.isfinite(bl):
+        if _ok(bl, blse):
             ours += f"; {_fmt(bl, blse)} on tau in {c['beta_1_long_range']}"
-        rows.append(("beta_1 from delta_1(tau) is close to 1 (short memory)", "≈ 1", ours,
-                     "holds" if short_ok and (long_ok or bl is None) else
-                     f"holds only on tau in {c['beta_1_long_range']}" if long_ok else
-                     "does not hold"))
+            gap = abs(bl - 1) / blse
+            verdict = ("holds" if gap <= 2 else
+                       f"holds only approximately: {bl:.2f} on tau in {c['beta_1_long_range']}, "
+                       f"{gap:.0f} se from 1" if abs(bl - 1) < 0.15 else "does not hold")
+        elif _ok(bm, bse):
+            verdict = "holds" if abs(bm - 1) <= 2 * bse else "does not hold"
+        else:
+            verdict = NOT_MEASURED
+        rows.append(("beta_1 from delta_1(tau) is close to 1 (short memory)", "≈ 1", ours, verdict))
         am, ase = c["acf_lag1_mean"], c["acf_lag1_se"]
-        rows.append(("returns show no relevant autocorrelation", "≈ 0", f"lag-1 acf {_fmt(am, ase)}",
-                     "holds" if abs(am) < 0.1 else "does not hold"))
+        inside = [bool(x[0]) for x in c["acf_inside_band"]]
+        if not _ok(am):
+            verdict = NOT_MEASURED
+        elif all(inside):
+            verdict = "holds"
+        elif abs(am) < 0.05:
+            verdict = (f"holds only in size: {am:.3f} is small but outside the ±{band:.1g} band "
+                       f"in {inside.count(False)} of {len(inside)} runs")
+        else:
+            verdict = "does not hold"
+        rows.append(("returns show no relevant autocorrelation", "≈ 0",
+                     f"lag-1 acf {_fmt(am, ase)} (band ±{band:.1g})", verdict))
         adf = c["mispricing_adf"]
-        rows.append(("price and value do not cointegrate (mispricing has a unit root)", "no cointegration",
+        rows.append(("price and value do not cointegrate (mispricing has a unit root)",
+                     "no cointegration",
                      "ADF t of m_n: " + ", ".join(f"{x:.2f}" for x in adf) + " (5% critical -2.86)",
                      "holds" if adf and all(x > -2.86 for x in adf) else "does not hold"))
     a = s["always-active"]
     if a.get("mispricing_adf") is not None:
         slope, pred = a["mispricing_on_value_slope"], a["mispricing_on_value_slope_predicted"]
         rw = abs(slope - pred) <= 0.1 * abs(pred) and a["residual_stationary"]
-        verdict = ("holds" if rw and a["mispricing_unit_root"] else
-                   "holds only asymptotically: m_n = -v_n/(1+alpha_vi) + a stationary part whose "
-                   "variance dominates at this length, so an ADF test on m_n alone rejects"
-                   if rw else "does not hold")
+        if rw and a["mispricing_unit_root"]:
+            verdict = "holds"
+        elif rw and a["mispricing_unit_root_long"]:
+            verdict = (f"holds only with a long-lag ADF test ({a['mispricing_adf_long_lags']} "
+                       f"lags); with {a['mispricing_adf_lags']} it rejects")
+        elif rw:
+            verdict = "holds only through the value regression: every ADF test on m_n rejects"
+        else:
+            verdict = "does not hold"
         rows.append(("always active: the mispricing is a random walk", "random walk",
                      f"m_n on v_n slope {slope:.4f} (predicted {pred:.4f}); ADF t of "
                      f"m_n + v_n/(1+alpha_vi) = {a['residual_adf']:.1f}; ADF t of m_n = "
-                     f"{a['mispricing_adf']:.2f} (5% critical {a['adf_critical_5pct']})", verdict))
+                     f"{a['mispricing_adf']:.2f} ({a['mispricing_adf_lags']} lags), "
+                     f"{a['mispricing_adf_long']:.2f} ({a['mispricing_adf_long_lags']} lags); "
+                     f"5% critical {a['adf_critical_5pct']}", verdict))
         rows.append(("always active: returns are stationary", "stationary",
-                     f"ADF t = {a['returns_adf']:.2f}; spectral radius of J = {a['spectral_radius']:.4f}",
-                     "holds" if a["returns_stationary"] and a["spectral_radius"] < 1 else "does not hold"))
+                     f"ADF t = {a['returns_adf']:.2f}; spectral radius of J = "
+                     f"{a['spectral_radius']:.4f}",
+                     "holds" if a["returns_stationary"] and a["spectral_radius"] < 1
+                     else "does not hold"))
     return rows
 
 
@@ -594,46 +748,53 @@ def _differences(s: dict) -> list[str]:
     """Explanations, from the measured numbers, of the claims that do not simply hold."""
     out = []
     c, ly = s["critical"], s.get("lyapunov")
+    runs = [x for x in c.get("runs", []) if "stylized" in x]
+    lams = [(x["lyapunov"], x["lyapunov_stderr"]) for x in runs if _ok(x["lyapunov"])]
     lm = c.get("lyapunov_mean")
-    if lm is not None and math.isfinite(lm) and lm < 0:
-        per_se = [abs(x["lyapunov"]) / x["lyapunov_stderr"] for x in c["runs"]
-                  if "lyapunov" in x and x["lyapunov_stderr"] > 0]
+    if lams and all(x < 0 for x, _ in lams) and all(e > 0 for _, e in lams):
+        below = min(-x / e for x, e in lams)
         text = (f"- **The critical point.** At c = 0.08 the largest Lyapunov exponent is "
-                f"{lm:.2g} per step, at least {min(per_se, default=math.nan):.0f} standard "
-                f"errors below zero in every run: the market is slightly "
-                f"subcritical, with a correlation time of about 1/|lambda_1| = {1 / abs(lm):.0f} "
-                "steps.")
-        if ly is not None:
-            text += (f" The zero crossing is at c* = {ly['critical_capital']:.4g} "
-                     f"(± {ly['critical_capital_stderr']:.1g}) at p = 0.01, and at "
-                     f"p* = {ly['critical_activity']:.4g} at c = 0.08 (figure "
-                     "`lyapunov/lyapunov_vs_parameters.png`): the paper's c = 0.08 lies "
-                     f"{100 * (1 - 0.08 / ly['critical_capital']):.1f}% below it. The paper does "
-                     "not say how it located its critical point.")
+                f"{lm:.2g} per step, at least {below:.0f} standard errors below zero in every "
+                f"run: the market is slightly subcritical, with a correlation time of about "
+                f"1/|lambda_1| = {1 / abs(lm):.0f} steps.")
+        if ly is not None and _ok(ly["critical_capital"]):
+            text += (f" The zero crossing is at c* = {_fmt(ly['critical_capital'], ly['critical_capital_stderr'], 4)} "
+                     f"at p = 0.01 and at p* = {_fmt(ly['critical_activity'], ly['critical_activity_stderr'], 4)} "
+                     "at c = 0.08 (figure `lyapunov/lyapunov_vs_parameters.png`): the paper's "
+                     f"c = 0.08 lies {100 * (1 - 0.08 / ly['critical_capital']):.1f}% below c*. "
+                     "The paper does not say how it located its critical point.")
         out.append(text)
         bm, bl = c.get("beta_1_mean"), c.get("beta_1_long_mean")
-        rate, rate_se = _mean_se([x["stylized"]["vol_exp_rate"] for x in c["runs"]
-                                  if "stylized" in x])
-        if bl is not None and math.isfinite(bl):
-            out.append(
-                f"- **beta_1.** delta_1(tau) is nearly flat for tau below the correlation time "
-                f"(beta_1 = {bm:.2f} on {c['beta_1_range']}), which would read as long memory; "
-                f"past three correlation times it falls with beta_1 = {bl:.2f} on "
-                f"{c['beta_1_long_range']}, approaching the short-memory value 1 the paper "
-                f"reports. The volatility autocorrelation's fitted exponential rate is "
-                f"{_fmt(rate, rate_se, 2)} per step, against |lambda_1| = {abs(lm):.2g}: the "
-                "memory is short, as the paper concludes, but only beyond about a thousand "
-                "steps.")
+        rate, rate_se = _mean_se([x["stylized"]["vol_exp_rate"] for x in runs])
+        if _ok(bm, bl) and bl > bm:
+            text = (f"- **beta_1.** delta_1(tau) falls as tau^-{bm:.2f} on {c['beta_1_range']}, "
+                    f"below the correlation time, which alone would read as long memory; past "
+                    f"three correlation times it falls as tau^-{bl:.2f} on "
+                    f"{c['beta_1_long_range']}, closer to the short-memory value 1 the paper "
+                    "reports.")
+            if all(d == "exponential" for d in c["vol_decay"]) and _ok(rate):
+                text += (f" The volatility autocorrelation decays exponentially, at a fitted "
+                         f"rate of {_fmt(rate, rate_se, 2)} per step against |lambda_1| = "
+                         f"{abs(lm):.2g}: short memory, whose time scale is the distance to "
+                         "the critical point.")
+            out.append(text)
     a = s["always-active"]
-    if a.get("mispricing_adf") is not None and not a.get("mispricing_unit_root", True):
-        out.append(
-            f"- **Always active.** With constant coefficients, summing the aggregate law gives "
-            f"m_n = -v_n/(1 + alpha_vi) + a stationary part (alpha_vi = {a['alpha_vi']:g}); the "
-            f"regression of m_n on v_n recovers the slope ({a['mispricing_on_value_slope']:.4f} "
-            f"against {a['mispricing_on_value_slope_predicted']:.4f}), so the mispricing is a "
-            "random walk as the paper says, but one whose steps have only 1/(1 + alpha_vi) of "
-            "the value's standard deviation. Over the simulated length its stationary part "
-            "dominates and an ADF test on m_n alone rejects a unit root.")
+    if a.get("mispricing_adf") is not None:
+        slope, pred = a["mispricing_on_value_slope"], a["mispricing_on_value_slope_predicted"]
+        rw = abs(slope - pred) <= 0.1 * abs(pred) and a["residual_stationary"]
+        if rw and not a["mispricing_unit_root"]:
+            out.append(
+                f"- **Always active.** With constant coefficients, summing the aggregate law "
+                f"gives m_n = -v_n/(1 + alpha_vi) + a stationary part (alpha_vi = "
+                f"{a['alpha_vi']:g}); the regression of m_n on v_n recovers the slope "
+                f"({slope:.4f} against {pred:.4f}), so the mispricing is a random walk as the "
+                f"paper says. Its increments are dominated by the stationary part (variance "
+                f"{a['rest_increment_variance']:.3g} per step against "
+                f"{a['walk_increment_variance']:.2g} for the walk), which puts a root near -1 in "
+                f"their moving average: the case where an ADF test with few lags over-rejects a "
+                f"unit root (Schwert 1989). With {a['mispricing_adf_lags']} lags it gives "
+                f"{a['mispricing_adf']:.1f}; with {a['mispricing_adf_long_lags']} lags, "
+                f"{a['mispricing_adf_long']:.2f}.")
     if not out:
         out.append("- Every claim checked holds as stated.")
     return out
@@ -663,13 +824,18 @@ def _report(s: dict, elapsed: float) -> str:
     lines += ["", "## Where we differ from the paper, and why", ""]
     lines += _differences(s)
     lines += ["", "## Notes", "",
-              f"- With the paper's c = {blow['capital']:g} and activity 1 the market explodes at "
-              f"step {blow['diverged_at_step']}; the always-active scenario therefore uses "
-              f"c = {a['parameters']['capital']:g}, the same expected active capital.",
+              (f"- With the paper's c = {blow['capital']:g} and activity 1 the market explodes at "
+               f"step {blow['diverged_at_step']}; the always-active scenario therefore uses "
+               f"c = {a['parameters']['capital']:g}, the same expected active capital."
+               if blow["diverged_at_step"] is not None else
+               f"- With the paper's c = {blow['capital']:g} and activity 1 the market did not "
+               f"explode within the steps tried; the always-active scenario uses "
+               f"c = {a['parameters']['capital']:g}, the same expected active capital."),
               f"- Sizes: value investors {s['value-investors']['steps']:,} steps x "
               f"{len(s['value-investors']['seeds'])} seeds; critical {s['critical']['steps']:,} "
               f"steps x {len(s['critical']['seeds'])} seeds; always active {a['steps']:,} steps. "
-              "`--steps` and `--seeds` make them larger.",
+              "`--steps` and `--seeds` make them larger (the always-active run stays at most "
+              "50,000 steps: each of its steps asks all 10^4 traders).",
               ""]
     for name in ("kesten", "value-investors", "critical", "always-active", "lyapunov"):
         sub = s.get(name)

@@ -9,6 +9,7 @@ says where and why (``summary["diverged"]``).
 
 from __future__ import annotations
 
+import inspect
 import time
 from pathlib import Path
 
@@ -17,16 +18,12 @@ from .model import FarmerModel, MarketDivergence
 
 __all__ = ["simulate", "MODEL_KEYWORDS"]
 
-#: The keywords of FarmerModel that a simulation takes, with their defaults.
+#: The keywords of FarmerModel that a simulation takes, with their defaults (read off the
+#: signature, so that the two never disagree; rng and the run options are simulate's own).
 MODEL_KEYWORDS = {
-    "value_investors": 0,
-    "trend_followers": 0,
-    "capital": 0.1,
-    "activity": 1.0,
-    "lag": 1,
-    "liquidity": 1.0,
-    "value_noise": 0.1,
-    "price_noise": 0.0,
+    name: p.default
+    for name, p in inspect.signature(FarmerModel).parameters.items()
+    if name not in ("rng", "divergence_threshold", "record_active")
 }
 
 

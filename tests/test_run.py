@@ -288,3 +288,17 @@ def test_atomic_write_replaces_only_on_success(tmp_path):
         assert target.read_bytes() == b"old"  # readers see the old file until the rename
     assert target.read_bytes() == b"new"
     assert [p.name for p in tmp_path.iterdir()] == ["file.bin"]
+
+
+def test_written_files_get_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    from market.io import write_text
+
+    mask = os.umask(0o022)
+    try:
+        path = write_text(tmp_path / "f.txt", "x")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644

@@ -362,3 +362,37 @@ def test_paper_verdicts_use_the_fixed_vocabulary(paper_run):
     s["lyapunov"]["critical_capital_stderr"] = 0.001
     for _, _, _, verdict in scenarios._claims(s):
         assert VERDICT.match(verdict), verdict
+
+
+def test_unmeasured_quantities_never_hold(paper_run):
+    # A claim whose number could not be measured must not read "holds".
+    out, _ = paper_run
+    s = {name: json.loads((out / name / "summary.json").read_text())
+         for name in scenarios.SCENARIOS}
+    s["value-investors"]["tail_index_mean"] = None
+    s["lyapunov"]["critical_capital"] = None
+    for run in s["critical"]["runs"]:
+        if "lyapunov" in run:
+            run["lyapunov"] = None
+    for t in s["critical"].get("tail_runs", []):
+        t["upper"] = None
+    s["critical"]["beta_1_mean"] = s["critical"]["beta_1_long_mean"] = None
+    verdicts = {claim: verdict for claim, _, _, verdict in scenarios._claims(s)}
+    for claim in ("Figure 1", "zero-Lyapunov", "critical capital", "return tails", "beta_1"):
+        matched = [v for c, v in verdicts.items() if claim in c]
+        assert matched, claim
+        assert all(v == scenarios.NOT_MEASURED for v in matched), (claim, matched)
+
+
+def test_claims_follow_the_numbers_not_the_wording(paper_run):
+    out, _ = paper_run
+    s = {name: json.loads((out / name / "summary.json").read_text())
+         for name in scenarios.SCENARIOS}
+    # Push every critical-run tail index outside [2, 4]: the claim must fail.
+    for t in s["critical"].get("tail_runs", []):
+        t["upper"], t["lower"] = 5.0, 5.5
+    s["critical"]["tail_upper_mean"], s["critical"]["tail_lower_mean"] = 5.0, 5.5
+    rows = {claim: verdict for claim, _, _, verdict in scenarios._claims(s)}
+    tails = [v for c, v in rows.items() if "return tails" in c]
+    if s["critical"].get("tail_runs"):
+        assert tails == ["does not hold"]

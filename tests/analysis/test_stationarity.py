@@ -1,0 +1,84 @@
+"""ADF and variance-ratio checks (analysis/stationarity.py) against statsmodels and known cases."""
+
+import warnings
+
+import numpy as np
+import pytest
+from statsmodels.tsa.stattools import adfuller
+
+from analysis.stationarity import DF_CRITICAL, adf_test, variance_ratio
+
+
+def _adfuller_stat(x, lags):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        return adfuller(x, maxlag=lags, autolag=None, regression="c")[0]
+
+
+@pytest.mark.parametrize("lags", [0, 3, 12])
+@pytest.mark.parametrize("kind", ["walk", "noise", "ar1"])
+def test_adf_statistic_equals_statsmodels(kind, lags):
+    rng = np.random.default_rng(11)
+    e = rng.standard_normal(3000)
+    if kind == "walk":
+        x = np.cumsum(e)
+    elif kind == "noise":
+        x = e
+    else:
+        x = np.empty_like(e)
+        x[0] = e[0]
+        for t in range(1, e.size):
+            x[t] = 0.9 * x[t - 1] + e[t]
+    res = adf_test(x, lags=lags)
+    assert res.statistic == pytest.approx(_adfuller_stat(x, lags), rel=1e-10, abs=1e-10)
+    assert res.lags == lags and res.nobs == x.size - 1 - lags
+    assert res.critical_values == DF_CRITICAL
+
+
+def test_adf_verdicts_on_known_cases():
+    rng = np.random.default_rng(3)
+    walk = adf_test(np.cumsum(rng.standard_normal(5000)))
+    e = rng.standard_normal(5000)
+    noise = adf_test(e)
+    assert noise.stationary and noise.statistic < DF_CRITICAL["1%"]
+    # Under a unit root the statistic falls below the 1% value for only 1% of seeds; white
+    # noise without lagged differences gives b = -1 with standard error about 1/sqrt(n), a
+    # statistic near -sqrt(n) = -70.
+    assert walk.statistic > DF_CRITICAL["1%"]
+    assert adf_test(e, lags=0).statistic < -50
+    assert "stationary" in noise.summary()
+
+
+def test_variance_ratio_separates_walk_from_stationary():
+    rng = np.random.default_rng(8)
+    n = 20_000
+    walk = variance_ratio(np.cumsum(rng.standard_normal(n)), horizons=(2, 8, 32))
+    noise = variance_ratio(rng.standard_normal(n), horizons=(2, 8, 32))
+    # Uncorrelated increments: VR(h) = 1 within a few of its standard errors (the z-score).
+    assert np.all(np.abs(walk.z) < 4)
+    # White-noise levels: the increments are an MA(1) with root -1, so VR(h) = 1/h exactly in
+    # expectation.
+    assert noise.ratio == pytest.approx(1.0 / noise.horizons, rel=0.05)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.ones(100), "constant"),
+    (np.r_[np.zeros(50), np.nan, np.zeros(49)], "NaN"),
+    (np.arange(5.0), "at least"),
+    (np.zeros((10, 10)), "1-d"),
+])
+def test_bad_series_raise(bad, match):
+    with pytest.raises(ValueError, match=match):
+        adf_test(bad)
+
+
+def test_bad_lags_and_horizons_raise():
+    x = np.cumsum(np.random.default_rng(1).standard_normal(200))
+    with pytest.raises(ValueError, match="lags"):
+        adf_test(x, lags=-1)
+    with pytest.raises(ValueError, match="lags"):
+        adf_test(x, lags=100)
+    with pytest.raises(ValueError, match="horizons"):
+        variance_ratio(x, horizons=(1,))
+    with pytest.raises(ValueError, match="horizons"):
+        variance_ratio(x, horizons=(150,))
