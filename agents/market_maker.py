@@ -18,7 +18,8 @@ import mesa
 __all__ = ["MarketMaker"]
 
 
-def _check_liquidity(value) -> float:
+def check_liquidity(value) -> float:
+    """``lambda``: a finite number > 0 (the one check of liquidity, wherever it enters)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
         math.isfinite(value) and value > 0
     ):
@@ -26,11 +27,12 @@ def _check_liquidity(value) -> float:
     return float(value)
 
 
-def _check_price_noise(value) -> float:
+def check_noise(name: str, value) -> float:
+    """A noise's standard deviation: finite and >= 0 (price noise here, value noise in the model)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
         math.isfinite(value) and value >= 0
     ):
-        raise ValueError(f"price_noise: expected a finite sigma_xi >= 0, got {value!r}")
+        raise ValueError(f"{name}: expected a finite standard deviation >= 0, got {value!r}")
     return float(value)
 
 
@@ -47,8 +49,8 @@ class MarketMaker(mesa.Agent):
 
     def __init__(self, model, liquidity: float, price_noise: float = 0.0):
         super().__init__(model)
-        self._liquidity = _check_liquidity(liquidity)
-        self._price_noise = _check_price_noise(price_noise)
+        self._liquidity = check_liquidity(liquidity)
+        self._price_noise = check_noise("price_noise", price_noise)
         self.net_order = 0.0
         self.inventory = 0.0
         self.last_noise = 0.0
@@ -60,7 +62,7 @@ class MarketMaker(mesa.Agent):
 
     @liquidity.setter
     def liquidity(self, value):
-        self._liquidity = _check_liquidity(value)
+        self._liquidity = check_liquidity(value)
         notify = getattr(self.model, "_parameters_changed", None)
         if notify is not None:
             notify()
@@ -72,7 +74,7 @@ class MarketMaker(mesa.Agent):
 
     @price_noise.setter
     def price_noise(self, value):
-        self._price_noise = _check_price_noise(value)
+        self._price_noise = check_noise("price_noise", value)
 
     @staticmethod
     def net(orders) -> float:

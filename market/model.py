@@ -44,6 +44,7 @@ import numpy as np
 import pandas as pd
 
 from agents import MarketMaker, MarketState, Trader, TrendFollower, ValueInvestor
+from agents.market_maker import check_noise
 
 from .collector import ActiveSets, SeriesCollector
 from .population import Population, as_generator, build_population
@@ -91,14 +92,6 @@ def _level(log_price: float) -> float:
         return math.exp(log_price)
     except OverflowError:
         return math.inf
-
-
-def _noise(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
-        math.isfinite(value) and value >= 0
-    ):
-        raise ValueError(f"{name}: expected a finite standard deviation >= 0, got {value!r}")
-    return float(value)
 
 
 def _check_steps(steps) -> int:
@@ -176,7 +169,7 @@ class FarmerModel(mesa.Model):
             rng = int(np.random.SeedSequence().entropy)
         self.seed = int(rng) if isinstance(rng, numbers.Integral) else None
         gen = as_generator(rng)
-        sigma_eta = _noise("value_noise", value_noise)
+        sigma_eta = check_noise("value_noise", value_noise)
         if not (
             isinstance(divergence_threshold, numbers.Real)
             and not isinstance(divergence_threshold, bool)
@@ -263,7 +256,7 @@ class FarmerModel(mesa.Model):
 
     @value_noise.setter
     def value_noise(self, value):
-        self._value_noise = _noise("value_noise", value)
+        self._value_noise = check_noise("value_noise", value)
 
     @property
     def mispricing(self) -> float:
@@ -531,9 +524,11 @@ def _show_progress(progress, work: float, engine: str) -> bool:
     return bool(progress)
 
 
-def _bar(total: int, show: bool):
+def _bar(total: int, show: bool, desc: str = "FarmerModel", unit: str = "step",
+         leave: bool = True):
+    """A tqdm bar, or None when not shown (tqdm is imported only when a bar is wanted)."""
     if not show:
         return None
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, unit="step", unit_scale=True, desc="FarmerModel")
+    return tqdm(total=total, unit=unit, unit_scale=unit == "step", desc=desc, leave=leave)

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.market_maker import check_liquidity
+
 __all__ = ["Population", "build_population", "as_generator", "KIND_KEYS"]
 
 #: Keys accepted in a per-kind mapping, e.g. ``capital={"value": 0.1, "trend": 0.05}``.
@@ -302,9 +304,4 @@ def build_population(
     lags = np.zeros(n_value + n_trend, dtype=np.int64)
     lags[n_value:] = _lags(lag, n_trend, None if rng is None else as_generator(rng))
 
-    if isinstance(liquidity, bool) or not isinstance(liquidity, numbers.Real):
-        raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}")
-    if not (math.isfinite(liquidity) and liquidity > 0):
-        raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}")
-
-    return Population(n_value, n_trend, cap, act, lags, float(liquidity))
+    return Population(n_value, n_trend, cap, act, lags, check_liquidity(liquidity))

@@ -23,6 +23,7 @@ import pandas as pd
 
 from .io import atomic_write, return_statistics, versions, write_frame, write_json, write_text
 from .model import FarmerModel, MarketDivergence
+from .model import _bar as _model_bar
 
 __all__ = ["SCENARIOS", "kesten", "value_investors", "critical", "always_active", "lyapunov",
            "paper", "CRITICAL", "VALUE_ONLY"]
@@ -63,11 +64,7 @@ def _mean_se(values) -> tuple[float, float]:
 
 
 def _bar(total, quiet, desc):
-    if quiet:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit="run", leave=False)
+    return _model_bar(total, not quiet, desc=desc, unit="run", leave=False)
 
 
 def _finish(summary: dict, out, start: float) -> dict:
