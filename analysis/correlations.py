@@ -47,7 +47,8 @@ import numba
 import numpy as np
 import scipy.fft
 
-from analysis._results import Result, new_axes
+from .common import as_generator, jsonable, ols_line, real_series
+from .results import Result, new_axes
 
 __all__ = [
     "AcfResult",
@@ -71,27 +72,6 @@ _DIRECT_MAX_TAUS = 16
 # --------------------------------------------------------------------------------------------
 # Validation
 # --------------------------------------------------------------------------------------------
-
-
-def _series(x, name: str = "x", min_size: int = 2) -> np.ndarray:
-    """Return ``x`` as a finite 1-D float64 array of at least ``min_size`` points."""
-    if np.iscomplexobj(x):
-        raise ValueError(f"{name}: expected real numbers, got a complex array")
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected a 1-D array of real numbers ({exc})") from None
-    if arr.ndim != 1:
-        raise ValueError(f"{name}: expected a 1-D array, got shape {arr.shape}")
-    if arr.size == 0:
-        raise ValueError(f"{name}: the series is empty")
-    if arr.size < min_size:
-        raise ValueError(f"{name}: need at least {min_size} points, got {arr.size}")
-    finite = np.isfinite(arr)
-    if not finite.all():
-        bad = int(np.flatnonzero(~finite)[0])
-        raise ValueError(f"{name}: contains NaN or inf (first at index {bad}: {arr[bad]!r})")
-    return arr
 
 
 def _exponent(q, name: str = "q") -> float:
@@ -355,7 +335,7 @@ def autocorrelation(x, nlags=None, *, absolute: bool = False, q=None) -> AcfResu
     ValueError
         Empty, non-finite or constant series; ``nlags`` out of range; ``q <= 0``.
     """
-    x = _series(x)
+    x = real_series(x)
     n = x.size
     if q is not None:
         q = _exponent(q)
@@ -458,12 +438,12 @@ class PowerLawFit(Result):
         return {
             "beta": float(self.beta),
             "stderr": float(self.stderr),
-            "bootstrap_stderr": _json_float(self.bootstrap_stderr),
+            "bootstrap_stderr": jsonable(self.bootstrap_stderr),
             "bootstrap_replicates": int(self.bootstrap_replicates),
             "block_length": int(self.block_length),
             "prefactor": float(self.prefactor),
-            "r_squared": _json_float(self.r_squared),
-            "tau_range": [_json_number(v) for v in self.tau_range],
+            "r_squared": jsonable(self.r_squared),
+            "tau_range": jsonable(self.tau_range),
             "n_points": int(self.n_points),
             "n_dropped": int(self.n_dropped),
         }
@@ -507,35 +487,6 @@ class PowerLawFit(Result):
 
     def _shown_stderr(self) -> float:
         return self.bootstrap_stderr if self.bootstrap_replicates else self.stderr
-
-
-def _json_float(v) -> float | None:
-    v = float(v)
-    return v if math.isfinite(v) else None
-
-
-def _json_number(v):
-    if isinstance(v, (numbers.Integral, np.integer)):
-        return int(v)
-    return _json_float(v)
-
-
-def _ols_slope(logx: np.ndarray, logy: np.ndarray):
-    """Slope, intercept, their OLS standard errors, r^2 and the residual sum of squares."""
-    m = logx.size
-    xm, ym = logx.mean(), logy.mean()
-    dx, dy = logx - xm, logy - ym
-    sxx = float(dx @ dx)
-    slope = float(dx @ dy) / sxx
-    intercept = ym - slope * xm
-    resid = dy - slope * dx
-    ssr = float(resid @ resid)
-    sst = float(dy @ dy)
-    s2 = ssr / (m - 2) if m > 2 else math.nan
-    se_slope = math.sqrt(s2 / sxx)
-    se_intercept = math.sqrt(s2 * (1.0 / m + xm * xm / sxx))
-    r2 = 1.0 - ssr / sst if sst > 0 else math.nan
-    return slope, float(intercept), se_slope, se_intercept, r2, ssr
 
 
 def power_law_fit(tau, y, tau_range=None) -> PowerLawFit:
@@ -604,7 +555,7 @@ def power_law_fit(tau, y, tau_range=None) -> PowerLawFit:
     t_used = tau_f[used]
     if t_used.min() == t_used.max():
         raise ValueError("power_law_fit: all the fitted points have the same tau")
-    slope, intercept, se, se_int, r2, _ = _ols_slope(np.log(t_used), np.log(y[used]))
+    slope, intercept, se, se_int, r2, _ = ols_line(np.log(t_used), np.log(y[used]))
     tau_used = tau_in[used]
     rng_lo, rng_hi = tau_used.min(), tau_used.max()
     if np.issubdtype(tau_in.dtype, np.integer):
@@ -749,7 +700,7 @@ def generalized_correlation(x, q=1.0, taus=None, *, method: str = "auto"
     ValueError
         Empty, non-finite or constant input, ``q <= 0``, a lag out of range, unknown method.
     """
-    x = _series(x)
+    x = real_series(x)
     n = x.size
     q = _exponent(q)
     taus = log_spaced_taus(n) if taus is None else _taus(taus, n)
@@ -927,8 +878,6 @@ class DeltaQResult(Result):
             raise ValueError(f"bootstrap: expected 0 or at least 2 replicates, got {bootstrap}")
         if rng is None:
             raise ValueError("rng: the bootstrap needs an int seed or a numpy.random.Generator")
-        from market.population import as_generator
-
         gen = as_generator(rng)
         n = self.n
         taus = self.tau[base.used]
@@ -962,7 +911,7 @@ class DeltaQResult(Result):
             if np.any(values <= 0):
                 betas[b] = math.nan
                 continue
-            betas[b] = -_ols_slope(logt, np.log(values))[0]
+            betas[b] = -ols_line(logt, np.log(values))[0]
         good = betas[np.isfinite(betas)]
         se = float(np.std(good, ddof=1)) if good.size >= 2 else math.nan
         return replace(base, bootstrap_stderr=se, bootstrap_replicates=int(good.size),
@@ -1027,7 +976,7 @@ def cumulative_variance(x, q=1.0, taus=None) -> DeltaQResult:
     ValueError
         Empty, non-finite or constant input, ``q <= 0``, a window length out of range.
     """
-    x = _series(x)
+    x = real_series(x)
     n = x.size
     q = _exponent(q)
     taus = log_spaced_taus(n) if taus is None else _taus(taus, n)

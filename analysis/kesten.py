@@ -88,11 +88,8 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.special import betaln, logsumexp
 
-from market._compiled import active_capital_draws
-from market.population import Population, as_generator
-from market.sampler import ActivationSampler
-
-from ._results import Result, new_axes
+from .common import as_generator
+from .results import Result, new_axes
 
 __all__ = [
     "IntervalsResult",
@@ -103,6 +100,8 @@ __all__ = [
     "interval_of",
     "kesten_exponent",
     "kesten_exponent_heterogeneous",
+    "binomial_draws",
+    "BINOMIAL_GROUPS",
     "predicted_autocorrelation",
     "predicted_variance",
 ]
@@ -116,9 +115,10 @@ _MAX_ATOMS = 1_000_000
 _MAX_PRODUCT = 8_000_000
 #: Atom values closer than this (relative) are merged: sums of commensurate alphas.
 _MERGE_RTOL = 1e-12
-#: Monte Carlo with at most this many distinct (alpha, p) groups draws one binomial per group;
-#: beyond, it draws the active set with the engine's sampler.
-_MAX_MC_GROUPS = 64
+#: Up to this many distinct (alpha, p) groups, one binomial per group and draw
+#: (:func:`binomial_draws`) is the cheaper Monte Carlo; beyond, drawing the active set, as
+#: ``market.kesten`` does with the engine's sampler, costs less.
+BINOMIAL_GROUPS = 64
 
 
 # --------------------------------------------------------------------------------------------
@@ -717,18 +717,8 @@ class _TooLarge(Exception):
 
 
 def _heterogeneous_inputs(alpha, activity):
-    if isinstance(alpha, Population):
-        pop = alpha
-        if activity is not None:
-            raise ValueError("activity: already given by the Population; pass activity=None")
-        if pop.n_trend:
-            raise ValueError(
-                f"alpha: the Population has {pop.n_trend} trend followers; the Kesten process "
-                "describes value investors only"
-            )
-        return np.asarray(pop.alpha, dtype=float), np.asarray(pop.activity, dtype=float)
     if activity is None:
-        raise ValueError("activity: give each value investor's p_i (or pass a Population)")
+        raise ValueError("activity: give each value investor's p_i")
     try:
         a = np.atleast_1d(np.asarray(alpha, dtype=float))
         q = np.atleast_1d(np.asarray(activity, dtype=float))
@@ -810,25 +800,25 @@ def _exact_law(ga, gp, gn, floor: float) -> _Law:
                            dropped)
 
 
-def _sample_activity(rng, a, q, ga, gp, gn, n_samples: int) -> np.ndarray:
-    """``n_samples`` independent draws of ``alpha_n`` (exact in law)."""
+def binomial_draws(rng, alpha, activity, n_samples: int) -> np.ndarray:
+    """``n_samples`` independent draws of ``alpha_n = sum_i alpha_i delta_i`` (exact in law).
+
+    Investors sharing an ``(alpha_i, p_i)`` pair are drawn together, one binomial count per
+    distinct pair and draw, so the cost is O(distinct pairs) per draw. The market offers a
+    draw whose cost is O(active investors) (``market.kesten``); either can be handed to
+    :func:`kesten_exponent_heterogeneous` as ``draws``.
+    """
+    ga, gp, gn = _groups(np.asarray(alpha, dtype=float), np.asarray(activity, dtype=float))
     out = np.empty(n_samples)
-    if ga.size <= _MAX_MC_GROUPS:
-        chunk = max(1, 2_000_000 // max(1, ga.size))
-        for lo in range(0, n_samples, chunk):
-            m = min(chunk, n_samples - lo)
-            counts = rng.binomial(gn[None, :], gp[None, :], size=(m, ga.size))
-            out[lo : lo + m] = counts @ ga
-    else:
-        live = (a > 0) & (q > 0)
-        sampler = ActivationSampler(np.where(live, q, 0.0))
-        buf = np.empty(max(1, sampler.members.size), dtype=np.int64)
-        active_capital_draws(rng, sampler.members, sampler.bin_ptr, sampler.bin_rate,
-                        sampler.accept, np.where(live, a, 0.0), n_samples, out, buf)
+    chunk = max(1, 2_000_000 // max(1, ga.size))
+    for lo in range(0, n_samples, chunk):
+        m = min(chunk, n_samples - lo)
+        counts = rng.binomial(gn[None, :], gp[None, :], size=(m, ga.size))
+        out[lo : lo + m] = counts @ ga
     return out
 
 
-def _mc_result(rng, a, q, ga, gp, gn, n_samples: int, k_max: int, description: str):
+def _mc_result(rng, a, q, ga, gp, gn, n_samples: int, k_max: int, description: str, draws):
     can_be_zero = not np.any(gp == 1.0)
     log_zero = float(np.sum(gn * np.log1p(-gp))) if can_be_zero else -np.inf
     prob_zero = math.exp(log_zero) if can_be_zero else 0.0
@@ -836,8 +826,13 @@ def _mc_result(rng, a, q, ga, gp, gn, n_samples: int, k_max: int, description: s
     if v_max <= 0:
         raise ValueError(_no_root_reason(can_be_zero, prob_zero, v_max, -math.inf))
 
-    draws = _sample_activity(rng, a, q, ga, gp, gn, n_samples)
-    values, counts = np.unique(draws, return_counts=True)
+    sample = draws(rng, a, q, n_samples)
+    sample = np.asarray(sample, dtype=np.float64)
+    if sample.shape != (n_samples,):
+        raise ValueError(
+            f"draws: expected {n_samples} draws of alpha_n, got an array of shape {sample.shape}"
+        )
+    values, counts = np.unique(sample, return_counts=True)
     pos = values > 0
     if not pos.any():
         raise ValueError(
@@ -888,18 +883,19 @@ def _mc_result(rng, a, q, ga, gp, gn, n_samples: int, k_max: int, description: s
 
 
 def kesten_exponent_heterogeneous(alpha, activity=None, method: str = "auto", rng=None,
-                                  n_samples: int = 1_000_000, *, k_max: int = 10) -> KestenResult:
+                                  n_samples: int = 1_000_000, *, k_max: int = 10,
+                                  draws=None) -> KestenResult:
     r"""Kesten's exponent when each value investor has its own :math:`\alpha_i` and :math:`p_i`.
 
     :math:`\alpha_n = \sum_i \alpha_i \delta_{i,n}`; :math:`\mu` solves :math:`E[\alpha_n^\mu] = 1`.
 
     Parameters
     ----------
-    alpha : array_like or Population
-        Each investor's :math:`\alpha_i \ge 0`, or a :class:`market.population.Population` of
-        value investors only (its ``alpha`` and ``activity`` are used).
-    activity : array_like, optional
-        Each investor's :math:`p_i` in ``[0, 1]`` (omit when ``alpha`` is a Population).
+    alpha : array_like
+        Each investor's :math:`\alpha_i \ge 0` (``market.kesten.kesten_exponent_of`` takes a
+        market's population instead).
+    activity : array_like
+        Each investor's :math:`p_i` in ``[0, 1]``.
     method : {"auto", "exact", "monte_carlo"}
         ``"exact"`` convolves, over the distinct :math:`(\alpha_i, p_i)` pairs, the laws of
         :math:`\alpha_g K_g`, :math:`K_g \sim \mathrm{Binomial}(n_g, p_g)`, merging coinciding
@@ -907,8 +903,7 @@ def kesten_exponent_heterogeneous(alpha, activity=None, method: str = "auto", rn
         distinct pairs, any group sizes; or many pairs with commensurate alphas, whose sums
         coincide). Atoms of probability below ``exp(-1500)`` are dropped, their mass
         tracked, and the root checked to be unaffected. ``"monte_carlo"`` draws
-        ``n_samples`` values of :math:`\alpha_n` from ``rng`` (one binomial per pair when there
-        are at most 64 pairs, otherwise the engine's activation sampler) and solves the
+        ``n_samples`` values of :math:`\alpha_n` from ``rng`` with ``draws`` and solves the
         empirical equation; ``stderr`` is the delta-method error
         :math:`\mathrm{se}(\hat\Lambda(\hat\mu)) / \hat\Lambda'(\hat\mu)`. ``"auto"`` is exact
         when feasible, else Monte Carlo.
@@ -918,6 +913,9 @@ def kesten_exponent_heterogeneous(alpha, activity=None, method: str = "auto", rn
         Monte Carlo draws.
     k_max : int
         Integer moments reported.
+    draws : callable, optional
+        ``draws(rng, alpha, activity, n_samples)`` returns ``n_samples`` independent draws of
+        :math:`\alpha_n`; default :func:`binomial_draws`.
 
     Returns
     -------
@@ -927,8 +925,7 @@ def kesten_exponent_heterogeneous(alpha, activity=None, method: str = "auto", rn
     Raises
     ------
     ValueError
-        Bad input (shapes, alpha < 0, p outside [0, 1], non-finite, trend followers in the
-        Population); no root ("not stationary" / "every moment stays below 1", module
+        Bad input (shapes, alpha < 0, p outside [0, 1], non-finite); no root ("not stationary" / "every moment stays below 1", module
         docstring); exact requested but infeasible; Monte Carlo without ``rng``.
     """
     a, q = _heterogeneous_inputs(alpha, activity)
@@ -957,7 +954,12 @@ def kesten_exponent_heterogeneous(alpha, activity=None, method: str = "auto", rn
             "rng: the Monte Carlo estimate draws alpha_n; pass an int seed or a "
             "numpy.random.Generator"
         )
-    return _mc_result(as_generator(rng), a, q, ga, gp, gn, int(n_samples), k_max, description)
+    if draws is None:
+        draws = binomial_draws
+    elif not callable(draws):
+        raise ValueError(f"draws: expected a callable (rng, alpha, activity, n), got {draws!r}")
+    return _mc_result(as_generator(rng), a, q, ga, gp, gn, int(n_samples), k_max, description,
+                      draws)
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,155 +1,90 @@
-r"""Lyapunov exponents of the linear random Farmer model and its critical point.
+r"""Estimators of Lyapunov exponents from the numbers a tangent iteration produces.
 
-Paper section 2.5 and ``docs/model.md`` ("Both kinds"): the homogeneous part of the aggregate law
+This module knows nothing of markets. Whatever iterates a random linear map
+:math:`X_{n+1} = J(n) X_n` (for this model: ``market.lyapunov``, which runs the market's
+companion map with the engines' sampler) hands its raw numbers here:
 
-.. math::
+- :func:`batch_plan` splits the measured steps into equal batches;
+- :func:`growth_result` turns the accumulated log growth of one renormalised vector into
+  :math:`\lambda_1 = \lim_n \frac{1}{n} \log \| J(n) \cdots J(1) x \|` with a batch-means
+  standard error (:func:`batch_statistics`), and the running estimate for the plot;
+- :func:`spectrum_result` does the same for the sums of ``log |R_jj|`` of a QR iteration;
+- :func:`zero_crossing` finds where a noisy exponent curve :math:`\lambda_1(x)` crosses zero
+  (Brent's method on common random numbers, slope by a central difference, delta-method
+  error), with :func:`expand_bracket` to search a sign change.
 
-    r_{n+1} = -(\alpha^{vi}_n - \alpha^{tf}_n)\, r_n - \sum_{\theta=1}^{\theta_{max}}
-              A_n(\theta)\, r_{n-\theta},
-
-with :math:`\alpha^{vi}_n` (:math:`\alpha^{tf}_n`) the normalised capital
-:math:`\alpha_i = c_i/\lambda` of the value investors (trend followers) active at step ``n`` and
-:math:`A_n(\theta)` that of the active trend followers of lag :math:`\theta`, is the random
-linear map :math:`X_{n+1} = J(n) X_n` on the window
-:math:`X_n = (r_{n-\theta_{max}}, \dots, r_n)` of dimension :math:`\theta_{max} + 1`. ``J(n)``
-is a companion matrix: ones on the superdiagonal and the last row
-
-.. math::
-
-    \bigl(-A_n(\theta_{max}), \dots, -A_n(1),\; -(\alpha^{vi}_n - \alpha^{tf}_n)\bigr).
-
-(The paper's eq. "matrix" prints :math:`+\Delta\alpha_n` in the last entry; the sign derived from
-the per-trader orders, used here, is :math:`-\Delta\alpha_n`.) The active sets are i.i.d. over
-steps, so by the Furstenberg--Kesten and Oseledets theorems the exponents
-
-.. math::
-
-    \lambda_1 = \lim_{n\to\infty} \frac{1}{n} \log \| J(n) \cdots J(1)\, x \|
-    \ge \lambda_2 \ge \dots
-
-exist and are almost surely constant. Negative :math:`\lambda_1`: stationary returns; zero: the
-critical point with on-off intermittency; positive: explosion.
-
-Functions
----------
-:func:`largest_lyapunov`
-    :math:`\lambda_1` by iterating one tangent vector with the engine's own activation sampler,
-    at a cost per step proportional to the number of active traders (not to ``N`` nor to
-    :math:`\theta_{max}`), with a batch-means standard error.
-:func:`lyapunov_spectrum`
-    The leading ``k`` exponents by QR re-orthonormalisation (small dimensions).
-:func:`critical_capital`, :func:`critical_activity`
-    The common capital ``c`` (activity ``p``) at which :math:`\lambda_1 = 0`, by bracketing and
-    Brent's method on common random numbers.
-
-Exactly zero products
----------------------
-If the tangent vector becomes exactly zero the exponent is :math:`-\infty`, and it is reported
-so (with ``collapsed=True``), never as NaN. This happens, for instance, with value investors
-only when no one may be active at a step (``K_n = 0`` has positive probability). More
-generally, whenever a step with no active trader has positive probability
-``q = prod_i (1 - p_i)``, ``dim`` consecutive empty steps (probability ``q**dim``) map every
-vector to zero, so the exact :math:`\lambda_1` is :math:`-\infty`; the finite-time estimate
-reported here is the physically relevant quantity as long as ``q**dim`` is negligible against
-``1 / steps`` (each result states ``q``).
+An exponent of :math:`-\infty` (a tangent vector that became exactly zero) is reported as such,
+never as NaN.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from market.population import Population, as_generator, build_population
-from market.sampler import ActivationSampler
-
-from market._compiled import MAX_TOTAL_ALPHA, largest_exponent_kernel, spectrum_kernel
-from ._results import Result, new_axes
+from .common import check_integer, jsonable
+from .results import Result, new_axes
 
 __all__ = [
     "LyapunovResult",
     "LyapunovSpectrumResult",
     "CriticalPointResult",
-    "largest_lyapunov",
-    "lyapunov_spectrum",
-    "critical_capital",
-    "critical_activity",
-    "MAX_FULL_SPECTRUM_DIM",
+    "batch_plan",
+    "batch_statistics",
+    "growth_result",
+    "spectrum_result",
+    "zero_crossing",
+    "expand_bracket",
+    "check_slope_step",
+    "sign_word",
     "DEFAULT_BATCHES",
 ]
 
 #: Number of batches of the batch-means standard error unless told otherwise.
 DEFAULT_BATCHES = 100
-#: :func:`lyapunov_spectrum` computes the full spectrum (``k=None``) up to this dimension;
-#: beyond it ``k`` must be given (the cost per step grows as ``dim * k**2``).
-MAX_FULL_SPECTRUM_DIM = 32
 #: Stand-in for ``-inf`` handed to the root finder, which needs finite values (only the sign
 #: of the exponent matters for bracketing).
 _NEG_SURROGATE = -1e6
 #: A lag-1 correlation of the batch means above this makes the summary warn that the
 #: standard error is likely too small (batches too short).
 _LAG1_WARN = 0.3
+#: Outward steps of :func:`expand_bracket` before it gives up.
+_MAX_EXPANSIONS = 30
 
 
-# --------------------------------------------------------------------------- validation
+def sign_word(x) -> str:
+    """"positive", "negative" or "zero"."""
+    return "positive" if x > 0 else ("negative" if x < 0 else "zero")
 
 
-def _population(obj) -> Population:
-    """Return the :class:`Population` of ``obj`` (a Population or anything with one)."""
-    pop = getattr(obj, "population", obj)
-    if not isinstance(pop, Population):
-        raise ValueError(
-            f"population: expected a market.population.Population (or a model with a "
-            f".population), got {type(obj).__name__}"
-        )
-    if pop.n == 0:
-        raise ValueError("population: the market has no traders (N = 0)")
-    total = float(np.sum(pop.alpha))
-    if not (math.isfinite(total) and total <= MAX_TOTAL_ALPHA):
-        raise ValueError(
-            f"population: the total normalised capital sum(c_i / lambda) = {total!r} must be "
-            f"finite and at most {MAX_TOTAL_ALPHA:g}"
-        )
-    return pop
+def _fmt(x, digits=4):
+    return f"{x:.{digits}g}" if math.isfinite(x) else str(x)
 
 
-def _int(name, value, lo, hi=None) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name}: expected an integer, got {value!r}")
-    if value < lo or (hi is not None and value > hi):
-        bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"{name}: expected an integer {bound}, got {value!r}")
-    return int(value)
+def batch_plan(steps, batches, transient, dim, name="batches"):
+    """Validated ``(steps, batches, transient, ends)`` of a batch-means estimate.
 
-
-def _generator(rng):
-    """``(Generator, seed)``: ``None`` draws a fresh seed from OS entropy (as
-    :class:`market.FarmerModel` does) so that the result can say how to reproduce it; an int is
-    its own seed; a Generator has none to report."""
-    if rng is None:
-        rng = int(np.random.SeedSequence().entropy)
-    seed = int(rng) if isinstance(rng, numbers.Integral) and not isinstance(rng, bool) else None
-    return as_generator(rng), seed
-
-
-def _batch_plan(steps, batches, transient, dim, name="batches"):
-    steps = _int("steps", steps, 1)
+    ``ends`` are the measured-step counts closing each of ``batches`` equal batches (up to
+    one step; the first ones get the remainder). Defaults: ``min(100, steps)`` batches and a
+    transient of ``max(10 * dim, steps // 100)``.
+    """
+    steps = check_integer("steps", steps, 1)
     if batches is None:
         batches = min(DEFAULT_BATCHES, steps)
-    batches = _int(name, batches, 1, steps)
+    batches = check_integer(name, batches, 1, steps)
     if transient is None:
         transient = max(10 * dim, steps // 100)
-    transient = _int("transient", transient, 0)
+    transient = check_integer("transient", transient, 0)
     # Equal batches up to one step; the first ones get the remainder.
     ends = (np.arange(1, batches + 1, dtype=np.int64) * steps) // batches
     return steps, batches, transient, ends
 
 
-def _batch_stats(values):
+def batch_statistics(values):
     """Batch-means standard error and lag-1 correlation of the batch means (NaN if undefined)."""
     values = np.asarray(values, dtype=float)
     b = values.size
@@ -161,14 +96,6 @@ def _batch_stats(values):
     lag1 = float(dev[1:] @ dev[:-1] / den) if b >= 3 and den > 0 else math.nan
     return stderr, lag1
 
-
-def _empty_step_probability(pop: Population) -> float:
-    with np.errstate(divide="ignore"):  # p_i = 1 gives log 0 = -inf, i.e. probability 0
-        return float(np.exp(np.sum(np.log1p(-pop.activity))))
-
-
-def _fmt(x, digits=4):
-    return f"{x:.{digits}g}" if math.isfinite(x) else str(x)
 
 
 # --------------------------------------------------------------------------- results
@@ -291,7 +218,7 @@ class LyapunovSpectrumResult(Result):
         :math:`\\lambda_1 \\ge \\dots \\ge \\lambda_k` per step (up to sampling error);
         ``-inf`` where a diagonal entry of ``R`` vanished to working precision (a step that
         maps the direction into the span of the previous ones, e.g. ``A_n(theta_max) = 0``
-        makes ``J(n)`` singular; see ``market._compiled.SINGULAR_RTOL``).
+        makes ``J(n)`` singular; see ``market.kernels.SINGULAR_RTOL``).
     stderr : ndarray, shape (k,)
         Batch-means standard errors (NaN for infinite exponents or a single batch).
     steps, transient, dimension, k, batches : int
@@ -384,8 +311,9 @@ class CriticalPointResult(Result):
         Measured steps of every evaluation.
     seed : int
         The seed of ``numpy.random.default_rng`` that every evaluation restarts from.
-    population : Population
-        The population at :attr:`value` (lags as drawn once for all evaluations).
+    population : object
+        What the curve was evaluated on, at :attr:`value` (``market.lyapunov`` puts the
+        :class:`market.population.Population` here; None when the caller gives nothing).
     """
 
     parameter: str
@@ -399,7 +327,13 @@ class CriticalPointResult(Result):
     evaluations: pd.DataFrame
     steps: int
     seed: int
-    population: Population
+    population: object = None
+
+    def to_dict(self) -> dict:
+        """The fields as plain Python; ``evaluations`` as a list of records."""
+        out = super().to_dict()
+        out["evaluations"] = jsonable(self.evaluations.reset_index().to_dict("records"))
+        return out
 
     def summary(self) -> str:
         lo, hi = self.final_bracket
@@ -439,83 +373,28 @@ class CriticalPointResult(Result):
 # --------------------------------------------------------------------------- estimators
 
 
-def largest_lyapunov(
-    population,
-    steps: int = 10**6,
-    rng=None,
-    *,
-    transient: int | None = None,
-    renormalize_every: int | None = None,
-    batches: int | None = None,
-) -> LyapunovResult:
-    """Largest Lyapunov exponent of the random companion map ``X_{n+1} = J(n) X_n``.
-
-    A unit tangent vector, drawn from ``rng``, is iterated with the active sets drawn by the
-    engine's sampler (:func:`market._compiled.sample_active`) from the same generator. The
-    window is kept as a ring buffer of length ``theta_max + 1``: applying ``J(n)`` computes the
-    one new component from the active traders and shifts the rest, so a step costs
-    O(active traders). The log of the norm is accumulated at every renormalisation.
+def growth_result(cum, checkpoints, ends, collapse, *, transient, dimension, renormalize_every,
+                  empty_step_probability=0.0, seed=None) -> LyapunovResult:
+    """:class:`LyapunovResult` from the accumulated log growth of one renormalised vector.
 
     Parameters
     ----------
-    population : Population or object with a ``.population``
-        The traders (e.g. a :class:`market.FarmerModel`).
-    steps : int
-        Measured steps (>= 1), after the transient.
-    rng : int, numpy.random.Generator or None
-        Seed or generator for the initial vector and the activations; a Generator's state
-        advances in place. None draws a fresh seed, reported as :attr:`LyapunovResult.seed`.
-    transient : int, optional
-        Steps iterated first and discarded; default ``max(10 * dim, steps // 100)``.
-    renormalize_every : int, optional
-        Period of the bookkeeping renormalisations, which are the points of the running
-        estimate; default ``max(100, dim)``. Overflow and underflow are prevented independently
-        of it: the vector is renormalised whenever its new component exceeds 1e100, or when the
-        whole window has fallen below 1e-100.
-    batches : int, optional
-        Consecutive batches for the batch-means standard error (``1 <= batches <= steps``);
-        default ``min(100, steps)``.
-
-    Returns
-    -------
-    LyapunovResult
-
-    Raises
-    ------
-    ValueError
-        For a non-population argument, an empty population, ``steps < 1``, a bad
-        ``transient``, ``renormalize_every`` or ``batches``, or an ``rng`` that is neither an
-        int seed nor a Generator.
-
-    Notes
-    -----
-    The dimension is ``theta_max + 1`` (1 for value investors only, where the map is
-    multiplication by ``-alpha^vi_n`` and ``lambda_1 = E[log alpha^vi_n]``). Exactly zero
-    vectors are detected and reported as ``-inf`` (see the module docstring).
+    cum : ndarray
+        ``log ||J(t) ... J(1) x||`` at each checkpoint (``-inf`` once the vector collapsed).
+    checkpoints : ndarray of int
+        Strictly increasing measured-step counts of ``cum``; they include every batch end.
+    ends : ndarray of int
+        Measured-step counts closing each batch (from :func:`batch_plan`); the last is the
+        total number of measured steps.
+    collapse : int
+        Steps after which the vector was found exactly zero, or -1.
+    transient, dimension, renormalize_every, empty_step_probability, seed
+        Recorded in the result as they are.
     """
-    pop = _population(population)
-    dim = pop.max_lag + 1
-    steps, batches, transient, ends = _batch_plan(steps, batches, transient, dim)
-    every = max(100, dim) if renormalize_every is None else renormalize_every
-    every = _int("renormalize_every", every, 1)
-    rng, seed = _generator(rng)
-
-    checkpoints = np.union1d(np.arange(every, steps + 1, every, dtype=np.int64), ends)
-    sampler = ActivationSampler(pop.activity)
-    x0 = rng.standard_normal(dim)
-    x0 /= np.linalg.norm(x0)
-    cum, collapse = largest_exponent_kernel(
-        rng,
-        sampler.members,
-        sampler.bin_ptr,
-        sampler.bin_rate,
-        sampler.accept,
-        np.ascontiguousarray(pop.alpha, dtype=np.float64),
-        np.ascontiguousarray(pop.lag, dtype=np.int64),
-        x0,
-        transient,
-        checkpoints,
-    )
+    cum = np.asarray(cum, dtype=np.float64)
+    checkpoints = np.asarray(checkpoints, dtype=np.int64)
+    ends = np.asarray(ends, dtype=np.int64)
+    steps, batches = int(ends[-1]), int(ends.size)
     collapsed = collapse >= 0
     at_end = np.searchsorted(checkpoints, ends)
     closing = cum[at_end]
@@ -527,165 +406,111 @@ def largest_lyapunov(
     else:
         batch_exp = (closing - opening) / lengths
         exponent = float(cum[-1] / steps)
-        stderr, lag1 = _batch_stats(batch_exp)
+        stderr, lag1 = batch_statistics(batch_exp)
     return LyapunovResult(
         exponent=exponent,
         stderr=stderr,
         steps=steps,
         transient=transient,
-        dimension=dim,
+        dimension=dimension,
         batches=batches,
         batch_exponents=batch_exp,
         batch_lag1=lag1,
-        renormalize_every=every,
+        renormalize_every=renormalize_every,
         collapsed=collapsed,
         collapse_step=int(collapse) if collapsed else None,
-        empty_step_probability=_empty_step_probability(pop),
+        empty_step_probability=empty_step_probability,
         running_steps=checkpoints,
         running_exponent=cum / checkpoints,
         seed=seed,
     )
 
 
-def lyapunov_spectrum(
-    population,
-    steps: int = 10**5,
-    rng=None,
-    k: int | None = None,
-    *,
-    transient: int | None = None,
-    reorthonormalize_every: int = 1,
-    batches: int | None = None,
-) -> LyapunovSpectrumResult:
-    """Leading ``k`` Lyapunov exponents by QR re-orthonormalisation.
+def spectrum_result(sums, ends, *, transient, dimension, reorthonormalize_every,
+                    empty_step_probability=0.0, seed=None) -> LyapunovSpectrumResult:
+    """:class:`LyapunovSpectrumResult` from the per-batch sums of ``log |R_jj|``.
 
-    ``k`` orthonormal tangent vectors are iterated with the same active sets for all (drawn
-    by the engine's sampler); every ``reorthonormalize_every`` steps they are replaced by the
-    ``Q`` of their QR factorisation and ``log |R_jj|`` is accumulated for exponent ``j``.
-
-    Parameters
-    ----------
-    population : Population or object with a ``.population``
-    steps : int
-        Measured steps (>= 1), after the transient.
-    rng : int, numpy.random.Generator or None
-        Seed or generator for the initial vectors and the activations (None: a fresh seed,
-        reported in the result).
-    k : int, optional
-        Number of exponents, ``1 <= k <= dim``. Default: all ``dim`` of them, allowed only up
-        to :data:`MAX_FULL_SPECTRUM_DIM`; a ``k`` above it is computed with a warning (the
-        cost per step grows as ``dim * k**2``).
-    transient : int, optional
-        Default ``max(10 * dim, steps // 100)``.
-    reorthonormalize_every : int
-        Steps between QR factorisations (>= 1). Vectors separate by ``exp(lambda_1 -
-        lambda_k)`` per step, so 1 (the default) is the safe choice when the spectrum is wide.
-    batches : int, optional
-        Default ``min(100, steps)``.
-
-    Returns
-    -------
-    LyapunovSpectrumResult
-
-    Raises
-    ------
-    ValueError
-        For bad arguments, ``k`` outside ``[1, dim]``, or ``k=None`` with
-        ``dim > MAX_FULL_SPECTRUM_DIM``.
+    ``sums`` has shape ``(batches, k)``; ``ends`` closes each batch (see :func:`batch_plan`).
     """
-    pop = _population(population)
-    dim = pop.max_lag + 1
-    if k is None:
-        if dim > MAX_FULL_SPECTRUM_DIM:
-            raise ValueError(
-                f"k: the full spectrum is computed up to dimension {MAX_FULL_SPECTRUM_DIM}, this "
-                f"population has dimension {dim} (theta_max + 1); pass k <= {dim} for the "
-                f"leading k exponents (cost ~ dim * k**2 per step)"
-            )
-        k = dim
-    k = _int("k", k, 1, dim)
-    if k > MAX_FULL_SPECTRUM_DIM:
-        warnings.warn(
-            f"lyapunov_spectrum: k = {k} exponents of dimension {dim} cost ~{dim * k * k} flops "
-            f"per QR step; this may take long",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-    steps, batches, transient, ends = _batch_plan(steps, batches, transient, dim)
-    every = _int("reorthonormalize_every", reorthonormalize_every, 1)
-    rng, seed = _generator(rng)
-
-    sampler = ActivationSampler(pop.activity)
-    q0 = np.ascontiguousarray(np.linalg.qr(rng.standard_normal((dim, k)))[0])
-    sums = spectrum_kernel(
-        rng,
-        sampler.members,
-        sampler.bin_ptr,
-        sampler.bin_rate,
-        sampler.accept,
-        np.ascontiguousarray(pop.alpha, dtype=np.float64),
-        np.ascontiguousarray(pop.lag, dtype=np.int64),
-        q0,
-        transient,
-        ends,
-        every,
-    )
+    sums = np.asarray(sums, dtype=np.float64)
+    ends = np.asarray(ends, dtype=np.int64)
+    steps, k = int(ends[-1]), sums.shape[1]
     lengths = np.diff(np.concatenate([[0], ends])).astype(float)
     with np.errstate(invalid="ignore"):
         batch_exp = sums / lengths[:, None]
         exponents = sums.sum(axis=0) / steps
     exponents = np.where(np.isnan(exponents), -math.inf, exponents)
-    stats = [_batch_stats(batch_exp[:, j]) for j in range(k)]
+    stats = [batch_statistics(batch_exp[:, j]) for j in range(k)]
     return LyapunovSpectrumResult(
         exponents=exponents,
         stderr=np.array([s for s, _ in stats]),
         steps=steps,
         transient=transient,
-        dimension=dim,
+        dimension=dimension,
         k=k,
-        batches=batches,
+        batches=int(ends.size),
         batch_exponents=batch_exp,
         batch_lag1=np.array([r for _, r in stats]),
-        reorthonormalize_every=every,
-        empty_step_probability=_empty_step_probability(pop),
+        reorthonormalize_every=reorthonormalize_every,
+        empty_step_probability=empty_step_probability,
         seed=seed,
     )
 
 
-# --------------------------------------------------------------------------- critical points
+def zero_crossing(name, exponent_at, bracket=None, *, default_bracket=None, xtol=None,
+                  slope_step=0.05, lo_limit=-math.inf, hi_limit=math.inf, seed=None
+                  ) -> CriticalPointResult:
+    """The parameter value where a noisy exponent curve crosses zero, with its uncertainty.
 
+    ``exponent_at(x)`` returns the :class:`LyapunovResult` at parameter value ``x``. It should
+    use common random numbers (the same seed at every ``x``), so that the curve is a
+    deterministic, smooth-ish function of ``x`` whose root Brent's method
+    (``scipy.optimize.brentq``) can find. Each ``x`` is evaluated once (results are cached).
 
-def _sign_word(x):
-    return "positive" if x > 0 else ("negative" if x < 0 else "zero")
+    Parameters
+    ----------
+    name : str
+        The parameter, as it is reported (``"capital"``, ``"activity"``).
+    exponent_at : callable
+        ``x -> LyapunovResult``.
+    bracket : (lo, hi), optional
+        Values with exponents of opposite signs; otherwise ``default_bracket(evaluate)``
+        must return one (``evaluate(x)`` gives the exponent at ``x``).
+    xtol : float, optional
+        Absolute tolerance on the root; default ``1e-4 * max(|lo|, |hi|)``.
+    slope_step : float
+        Relative half-width of the central difference giving the slope at the root.
+    lo_limit, hi_limit : float
+        The parameter's domain.
+    seed : int, optional
+        Recorded in the result (the seed of the common random numbers).
 
-
-def _find_root(name, make, default_bracket, bracket, steps, rng, xtol, slope_step, lo_limit,
-               hi_limit, kwargs):
-    """Shared engine of :func:`critical_capital` and :func:`critical_activity`.
-
-    ``make(x)`` returns the population at parameter ``x``; ``default_bracket(evaluate)`` searches
-    a sign change when ``bracket`` is None.
+    Returns
+    -------
+    CriticalPointResult
+        With ``stderr = stderr(lambda_1(root)) / slope`` (delta method).
     """
     from scipy.optimize import brentq
 
-    _int("steps", steps, 1)
+    slope_step = check_slope_step(slope_step)
     if xtol is not None and not (
         isinstance(xtol, numbers.Real) and math.isfinite(xtol) and xtol > 0
     ):
         raise ValueError(f"xtol: expected a finite number > 0, got {xtol!r}")
-    seed = int(rng.integers(np.iinfo(np.int64).max))
     records = []
     cache = {}
 
     def evaluate(x):
         x = float(x)
         if x not in cache:
-            res = largest_lyapunov(make(x), steps, np.random.default_rng(seed), **kwargs)
+            res = exponent_at(x)
             cache[x] = res
             records.append((x, res.exponent, res.stderr, res.collapsed))
         return cache[x].exponent
 
     if bracket is None:
+        if default_bracket is None:
+            raise ValueError("bracket: give (lo, hi), or a default_bracket to search for one")
         lo, hi = default_bracket(evaluate)
     else:
         try:
@@ -701,8 +526,8 @@ def _find_root(name, make, default_bracket, bracket, steps, rng, xtol, slope_ste
         if not straddles or f_lo == f_hi:
             raise ValueError(
                 f"bracket: lambda_1 does not change sign on [{lo:g}, {hi:g}]: "
-                f"lambda_1({name}={lo:g}) = {_fmt(f_lo)} ({_sign_word(f_lo)}) and "
-                f"lambda_1({name}={hi:g}) = {_fmt(f_hi)} ({_sign_word(f_hi)})"
+                f"lambda_1({name}={lo:g}) = {_fmt(f_lo)} ({sign_word(f_lo)}) and "
+                f"lambda_1({name}={hi:g}) = {_fmt(f_hi)} ({sign_word(f_hi)})"
             )
     if xtol is None:
         xtol = 1e-4 * max(abs(lo), abs(hi))
@@ -750,173 +575,18 @@ def _find_root(name, make, default_bracket, bracket, steps, rng, xtol, slope_ste
         evaluations=ev,
         steps=at_root.steps,
         seed=seed,
-        population=make(float(root)),
     )
 
 
-def _check_slope_step(slope_step):
+def check_slope_step(slope_step):
+    """``slope_step`` in (0, 1), or a ValueError naming it."""
     if not (isinstance(slope_step, numbers.Real) and 0 < slope_step < 1):
         raise ValueError(f"slope_step: expected a number in (0, 1), got {slope_step!r}")
     return float(slope_step)
 
 
-_MAX_EXPANSIONS = 30
 
-
-def critical_capital(
-    n_value: int,
-    n_trend: int,
-    activity,
-    lag,
-    liquidity: float = 1.0,
-    steps: int = 10**6,
-    rng=None,
-    bracket=None,
-    xtol: float | None = None,
-    *,
-    transient: int | None = None,
-    batches: int | None = None,
-    renormalize_every: int | None = None,
-    slope_step: float = 0.05,
-) -> CriticalPointResult:
-    """The common capital ``c`` at which the largest Lyapunov exponent is zero.
-
-    Every trader gets capital ``c``; counts, activity, lags and liquidity are fixed. The lags
-    are drawn once (when ``lag`` is a range), then a seed is drawn once from ``rng`` and every
-    evaluation of :math:`\\lambda_1(c)` restarts ``numpy.random.default_rng(seed)``: the initial
-    vector and the active sets are then the same for every ``c`` (common random numbers), so
-    :math:`\\lambda_1(c)` is a deterministic, smooth-ish function whose root Brent's method
-    (``scipy.optimize.brentq``) finds.
-
-    Parameters
-    ----------
-    n_value, n_trend : int
-        Numbers of value investors and trend followers.
-    activity : float, sequence or mapping
-        ``p_i`` as accepted by :func:`market.population.build_population`.
-    lag : int, sequence or (min, max) tuple
-        Trend-follower lags as accepted by ``build_population`` (a range is drawn from ``rng``).
-    liquidity : float
-        ``lambda``.
-    steps : int
-        Measured steps of each evaluation.
-    rng : int, numpy.random.Generator or None
-        Draws the lags (when ``lag`` is a range), then the common seed; None: fresh entropy.
-    bracket : (lo, hi), optional
-        Capitals with exponents of opposite signs. Default: search outwards by factors of 4
-        from ``c = lambda / sum_i p_i`` (where the expected active capital is ``lambda``).
-    xtol : float, optional
-        Absolute tolerance on ``c``; default ``1e-4 * hi``.
-    transient, batches, renormalize_every
-        Passed to :func:`largest_lyapunov`.
-    slope_step : float
-        Relative half-width of the central difference giving the slope at the root.
-
-    Returns
-    -------
-    CriticalPointResult
-
-    Raises
-    ------
-    ValueError
-        If the bracket does not straddle zero (the two signs are named), no sign change is
-        found, or an argument is invalid.
-
-    Notes
-    -----
-    The uncertainty of ``c*`` is the delta method, ``stderr(lambda_1(c*)) / slope``: with common
-    random numbers the whole curve moves with the seed, by about the standard error of
-    :math:`\\lambda_1`. Repeating the call with independent seeds is the direct check.
-    """
-    rng, _ = _generator(rng)
-    base = build_population(
-        n_value, n_trend, capital=1.0, activity=activity, lag=lag, liquidity=liquidity, rng=rng
-    )
-    _population(base)
-    slope_step = _check_slope_step(slope_step)
-    n = base.n
-
-    def make(c):
-        return replace(base, capital=np.full(n, c))
-
-    def default_bracket(evaluate):
-        total_p = float(np.sum(base.activity))
-        if total_p == 0:
-            raise ValueError(
-                "activity: every trader has activity 0, so lambda_1 = -inf for every capital"
-            )
-        return _expand(evaluate, base.liquidity / total_p, "capital", math.inf)
-
-    kwargs = dict(transient=transient, batches=batches, renormalize_every=renormalize_every)
-    return _find_root(
-        "capital", make, default_bracket, bracket, steps, rng, xtol, slope_step, 0.0, math.inf,
-        kwargs,
-    )
-
-
-def critical_activity(
-    n_value: int,
-    n_trend: int,
-    capital,
-    lag,
-    liquidity: float = 1.0,
-    steps: int = 10**6,
-    rng=None,
-    bracket=None,
-    xtol: float | None = None,
-    *,
-    transient: int | None = None,
-    batches: int | None = None,
-    renormalize_every: int | None = None,
-    slope_step: float = 0.05,
-) -> CriticalPointResult:
-    """The common activity ``p`` at which the largest Lyapunov exponent is zero.
-
-    As :func:`critical_capital` with the roles of capital and activity exchanged: ``capital``
-    is fixed (anything ``build_population`` accepts) and every trader gets activity ``p``.
-    With common random numbers the sampler's exponential draws are shared across ``p`` (the
-    gaps scale with ``1 / -log(1 - p)``), so the active sets change little with ``p``.
-
-    The default bracket starts from ``[1/4, 1]`` and divides the lower end by 4 until the
-    exponent is negative; a ValueError says so if :math:`\\lambda_1(1) \\le 0` (no critical
-    activity in ``(0, 1]``). Other parameters and the result are as in
-    :func:`critical_capital`.
-    """
-    rng, _ = _generator(rng)
-    base = build_population(
-        n_value, n_trend, capital=capital, activity=1.0, lag=lag, liquidity=liquidity, rng=rng
-    )
-    _population(base)
-    slope_step = _check_slope_step(slope_step)
-    n = base.n
-
-    def make(p):
-        return replace(base, activity=np.full(n, p))
-
-    def default_bracket(evaluate):
-        top = evaluate(1.0)
-        if not top > 0:
-            raise ValueError(
-                f"activity: lambda_1 = {_fmt(top)} ({_sign_word(top)}) even with every trader "
-                f"active at every step (p = 1); there is no critical activity in (0, 1]"
-            )
-        lo, hi = 0.25, 1.0
-        for _ in range(_MAX_EXPANSIONS):
-            if evaluate(lo) <= 0:
-                return lo, hi
-            lo, hi = lo / 4, lo
-        raise ValueError(
-            f"activity: lambda_1 is still non-negative at p = {lo * 4:.3g}; no sign change found"
-        )
-
-    kwargs = dict(transient=transient, batches=batches, renormalize_every=renormalize_every)
-    return _find_root(
-        "activity", make, default_bracket, bracket, steps, rng, xtol, slope_step, 0.0, 1.0,
-        kwargs,
-    )
-
-
-def _expand(evaluate, guess, name, hi_limit):
+def expand_bracket(evaluate, guess, name, hi_limit=math.inf):
     """Find ``lo < hi`` with ``lambda_1(lo) < 0 < lambda_1(hi)`` by factors of 4 from ``guess``."""
     f0 = evaluate(guess)
     if f0 == 0:
@@ -933,6 +603,6 @@ def _expand(evaluate, guess, name, hi_limit):
         x, fx = nx, fn
     raise ValueError(
         f"{name}: no sign change of lambda_1 found between {name} = {guess:.3g} and "
-        f"{x:.3g}: lambda_1 is {_sign_word(f0)} ({_fmt(f0)}) at the first and "
-        f"{_sign_word(fx)} ({_fmt(fx)}) at the last"
+        f"{x:.3g}: lambda_1 is {sign_word(f0)} ({_fmt(f0)}) at the first and "
+        f"{sign_word(fx)} ({_fmt(fx)}) at the last"
     )

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._results import Result
+from .results import Result
 
 __all__ = ["ADFResult", "adf_test", "VarianceRatioResult", "variance_ratio"]
 
@@ -109,7 +109,7 @@ class VarianceRatioResult(Result):
         return f"variance ratios of the increments (n = {self.n}): {parts}"
 
     def plot(self, ax=None):
-        from ._results import new_axes
+        from .results import new_axes
 
         ax = new_axes(ax)
         ax.semilogx(self.horizons, self.ratio, "o-", label="VR(h)")

@@ -24,20 +24,14 @@ longer horizons look more Gaussian. :func:`stylized_facts` measures each of thes
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
 
-from analysis._results import Result, new_axes
-from analysis.correlations import (
-    _ols_slope,
-    _series,
-    autocorrelation,
-    cumulative_variance,
-    power_law_fit,
-)
+from .common import as_generator, ols_line, real_series
+from .correlations import autocorrelation, cumulative_variance, power_law_fit
+from .results import Result, new_axes
 
 __all__ = ["StylizedFacts", "stylized_facts"]
 
@@ -80,22 +74,6 @@ def _horizons(values, n: int) -> np.ndarray:
             f"returns; need at least {_MIN_BLOCKS}"
         )
     return arr
-
-
-def _plain(value):
-    """Numpy scalars and arrays to plain Python (NaN and inf to None), recursively."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (numbers.Integral, np.integer)):
-        return int(value)
-    if isinstance(value, (numbers.Real, np.floating)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    return value
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,16 +194,6 @@ class StylizedFacts(Result):
         """Gaussian-reference standard errors ``sqrt(24 / blocks)`` of the aggregated kurtosis."""
         return np.sqrt(24.0 / self.aggregated_blocks)
 
-    def to_dict(self) -> dict:
-        """Every field as plain Python numbers, lists, strings and booleans (JSON-ready).
-
-        Non-finite numbers become None, so ``json.dumps(..., allow_nan=False)`` succeeds.
-        """
-        out = {}
-        for name in self.__dataclass_fields__:
-            out[name] = _plain(getattr(self, name))
-        return out
-
     def summary(self) -> str:
         def pm(v, se):
             return f"{v:.4g} +- {se:.2g}" if math.isfinite(se) else f"{v:.4g}"
@@ -339,10 +307,9 @@ def stylized_facts(r, lags=(1, 2, 5, 10), vol_lags=(1, 2, 5, 10, 20, 50, 100),
         Empty, short, non-finite or constant series; a lag or horizon out of range; a tail
         index that cannot be estimated (see :func:`analysis.tails.tail_index`).
     """
-    from analysis.tails import tail_index
-    from market.population import as_generator
+    from .tails import tail_index
 
-    r = _series(r, "r")
+    r = real_series(r, "r")
     n = r.size
     if n < _MIN_LENGTH:
         raise ValueError(f"r: need at least {_MIN_LENGTH} returns, got {n}")
@@ -372,7 +339,7 @@ def stylized_facts(r, lags=(1, 2, 5, 10), vol_lags=(1, 2, 5, 10, 20, 50, 100),
     if fit_max >= 3:
         tau = np.arange(1, fit_max + 1, dtype=np.float64)
         logacf = np.log(curve[1 : fit_max + 1])
-        slope, intercept, se, _, _, exp_rss = _ols_slope(tau, logacf)
+        slope, intercept, se, _, _, exp_rss = ols_line(tau, logacf)
         exp_rate, exp_se, exp_pref = -slope, se, math.exp(intercept)
         power = power_law_fit(tau, curve[1 : fit_max + 1])
         pow_beta, pow_se, pow_pref = power.beta, power.stderr, power.prefactor

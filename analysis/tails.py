@@ -74,9 +74,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from market.population import as_generator
-
-from ._results import Result, new_axes
+from .common import as_generator
+from .results import Result, new_axes
 
 __all__ = [
     "TAILS",
@@ -112,6 +111,10 @@ _Z95 = 1.959963984540054
 
 
 def _as_sample(x) -> np.ndarray:
+    if np.iscomplexobj(x):
+        raise ValueError("x: expected real numbers, got a complex array")
+    if isinstance(x, np.ndarray) and x.dtype == np.bool_:
+        raise ValueError("x: expected real numbers, got a boolean array")
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError):

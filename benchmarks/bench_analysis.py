@@ -87,7 +87,7 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
         within target).
     """
     from analysis.correlations import autocorrelation, cumulative_variance, log_spaced_taus
-    from analysis.lyapunov import largest_lyapunov
+    from market.lyapunov import largest_lyapunov
     from analysis.tails import alternative_hill
     from market.population import as_generator, build_population
 

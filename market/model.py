@@ -50,7 +50,9 @@ from .collector import ActiveSets, SeriesCollector
 from .population import Population, as_generator, build_population
 from .sampler import ActivationSampler
 
-__all__ = ["FarmerModel", "MarketDivergence", "DEFAULT_DIVERGENCE_THRESHOLD", "ENGINES"]
+__all__ = [
+    "FarmerModel", "MarketDivergence", "DEFAULT_DIVERGENCE_THRESHOLD", "ENGINES", "progress_bar",
+]
 
 #: The engines :meth:`FarmerModel.run` accepts.
 ENGINES = ("auto", "agents", "compiled")
@@ -367,7 +369,7 @@ class FarmerModel(mesa.Model):
         if self._active_sets is not None:
             self._active_sets.reserve(steps, expected_active)
         show = _show_progress(progress, steps * max(1.0, expected_active), engine)
-        bar = _bar(steps, show)
+        bar = progress_bar(steps, show)
         try:
             if engine == "compiled":
                 self._run_compiled(steps, bar)
@@ -401,7 +403,7 @@ class FarmerModel(mesa.Model):
         return None
 
     def _run_compiled(self, steps: int, bar) -> None:
-        from . import _compiled
+        from . import kernels
 
         pop = self.population
         sampler = self.sampler
@@ -422,13 +424,13 @@ class FarmerModel(mesa.Model):
         rec = self._active_sets
         chunk = steps if bar is None else max(1, steps // 100)
         done = 0
-        status = _compiled.DONE
+        status = kernels.DONE
         try:
             while done < steps:
                 todo = min(chunk, steps - done)
                 if rec is not None:
                     rec.reserve(todo, float(pop.activity.sum()), slack=n_traders)
-                status, did, used = _compiled.run_market(
+                status, did, used = kernels.run_market(
                     self.rng,
                     sampler.members, sampler.bin_ptr, sampler.bin_rate, sampler.accept,
                     pop.n_value, pop.capital, pop.lag, mm.liquidity,
@@ -451,10 +453,10 @@ class FarmerModel(mesa.Model):
                 done += did
                 if bar is not None:
                     bar.update(did)
-                if status == _compiled.NEED_SPACE:
+                if status == kernels.NEED_SPACE:
                     rec.reserve(1, 0.0, slack=2 * rec.indices.size)  # the kernel wants room for N
                     continue
-                if status != _compiled.DONE:
+                if status != kernels.DONE:
                     break
         finally:
             (self.price, self.value, self.ret, self.eta, self.xi, self.net_order,
@@ -470,8 +472,8 @@ class FarmerModel(mesa.Model):
                 holding, cash, last_order, activations, last_step = book[i].tolist()
                 t.holdings, t.cash, t.last_order = holding, cash, last_order
                 t.activations, t.last_active_step = int(activations), int(last_step)
-        if status in (_compiled.DIVERGED_RET, _compiled.DIVERGED_PRICE):
-            quantity = "ret" if status == _compiled.DIVERGED_RET else "price"
+        if status in (kernels.DIVERGED_RET, kernels.DIVERGED_PRICE):
+            quantity = "ret" if status == kernels.DIVERGED_RET else "price"
             self._check_divergence(self.steps, self.ret, self.price)
             raise AssertionError(f"compiled engine flagged {quantity} but the check passed")
 
@@ -524,7 +526,7 @@ def _show_progress(progress, work: float, engine: str) -> bool:
     return bool(progress)
 
 
-def _bar(total: int, show: bool, desc: str = "FarmerModel", unit: str = "step",
+def progress_bar(total: int, show: bool, desc: str = "FarmerModel", unit: str = "step",
          leave: bool = True):
     """A tqdm bar, or None when not shown (tqdm is imported only when a bar is wanted)."""
     if not show:

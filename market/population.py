@@ -9,8 +9,9 @@ followers. ``docs/model.md`` gives the equations these parameters enter.
 
 :func:`build_population` turns the user's keywords (scalars, per-agent sequences, per-kind
 mappings, lag ranges) into a validated :class:`Population`. It is what
-:class:`market.FarmerModel` calls; the analysis package (Lyapunov exponents, critical points)
-takes the same object, so a model and its analysis never disagree about who is in the market.
+:class:`market.FarmerModel` calls; the market's Lyapunov and Kesten computations
+(:mod:`market.lyapunov`, :mod:`market.kesten`) take the same object, so a model and its
+analysis never disagree about who is in the market.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.market_maker import check_liquidity
+from analysis.common import as_generator
 
 __all__ = ["Population", "build_population", "as_generator", "KIND_KEYS"]
 
@@ -116,20 +118,6 @@ class Population:
             f"activity=[vi {span(self.activity[vi])}, tf {span(self.activity[tf])}], "
             f"lag={span(self.lag[tf])}, liquidity={self.liquidity:g})"
         )
-
-
-def as_generator(rng) -> np.random.Generator:
-    """Return ``rng`` as a ``numpy.random.Generator``: an int seed or a Generator, nothing else."""
-    if isinstance(rng, np.random.Generator):
-        return rng
-    if isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
-        if rng < 0:
-            raise ValueError(f"rng: seed must be a non-negative integer, got {rng!r}")
-        return np.random.default_rng(int(rng))
-    raise ValueError(
-        f"rng: expected an int seed or a numpy.random.Generator, got {rng!r} "
-        f"({type(rng).__name__})"
-    )
 
 
 def _count(name, value) -> int:

@@ -23,7 +23,7 @@ import pandas as pd
 
 from .io import atomic_write, return_statistics, versions, write_frame, write_json, write_text
 from .model import FarmerModel, MarketDivergence
-from .model import _bar as _model_bar
+from .model import progress_bar as _model_bar
 
 __all__ = ["SCENARIOS", "kesten", "value_investors", "critical", "always_active", "lyapunov",
            "paper", "CRITICAL", "VALUE_ONLY"]
@@ -212,7 +212,7 @@ def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
              lyapunov_steps: int = 1_000_000, quiet=False, **overrides) -> dict:
     """The paper's critical population: series, correlations, delta_1, tails and lambda_1."""
     from analysis.correlations import autocorrelation, cumulative_variance
-    from analysis.lyapunov import largest_lyapunov
+    from market.lyapunov import largest_lyapunov
     from analysis.stationarity import adf_test
     from analysis.stylized import stylized_facts
 
@@ -465,7 +465,7 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
     The grid uses one draw of the lags; the critical capital and activity are searched for
     ``lag_draws`` independent draws and reported as mean and standard error across them.
     """
-    from analysis.lyapunov import critical_activity, critical_capital, largest_lyapunov
+    from market.lyapunov import critical_activity, critical_capital, largest_lyapunov
     from market.population import build_population
 
     _check_sizes(steps)

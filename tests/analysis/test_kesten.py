@@ -32,7 +32,6 @@ from analysis.kesten import (  # noqa: E402
     predicted_variance,
 )
 from analysis.tails import hill_estimator  # noqa: E402
-from market.population import build_population  # noqa: E402
 
 PAPER = dict(n=1000, p=9.5e-3, alpha=0.1)
 
@@ -250,15 +249,7 @@ def test_heterogeneous_exact_against_enumeration_of_every_active_set():
     assert res.prob_zero == pytest.approx(np.prod(1 - q), rel=1e-12)
 
 
-def test_population_input_is_read_as_alpha_and_activity():
-    pop = build_population(300, 0, capital=0.3, activity=np.linspace(0.005, 0.02, 300),
-                           liquidity=2.0)
-    a = kesten_exponent_heterogeneous(pop)
-    b = kesten_exponent_heterogeneous(np.full(300, 0.15), np.linspace(0.005, 0.02, 300))
-    assert a.mu == b.mu and a.n_traders == 300
-
-
-@pytest.mark.parametrize("groups", ["two large groups", "many groups (activation sampler)"])
+@pytest.mark.parametrize("groups", ["two large groups", "many groups"])
 def test_heterogeneous_monte_carlo_agrees_with_exact_within_its_error(groups):
     if groups == "two large groups":
         a = np.r_[np.full(500, 0.1), np.full(500, 0.12)]
@@ -406,9 +397,12 @@ def test_heterogeneous_bad_input_and_no_root():
     with pytest.raises(ValueError, match="n_samples"):
         kesten_exponent_heterogeneous([0.1, 2.0], [0.5, 0.5], method="monte_carlo", rng=1,
                                       n_samples=1)
-    pop = build_population(5, 5, capital=0.1, activity=0.5, lag=2, liquidity=1.0)
-    with pytest.raises(ValueError, match="trend followers"):
-        kesten_exponent_heterogeneous(pop)
+    with pytest.raises(ValueError, match="draws: expected a callable"):
+        kesten_exponent_heterogeneous([0.1, 2.0], [0.5, 0.5], method="monte_carlo", rng=1,
+                                      draws=3)
+    with pytest.raises(ValueError, match="draws: expected 1000 draws"):
+        kesten_exponent_heterogeneous([0.1, 2.0], [0.5, 0.5], method="monte_carlo", rng=1,
+                                      n_samples=1000, draws=lambda rng, a, q, n: np.ones(3))
     with pytest.raises(ValueError, match="not stationary"):
         kesten_exponent_heterogeneous([0.7, 0.8], [1.0, 1.0])  # alpha_n = 1.5 always
     with pytest.raises(ValueError, match="not stationary"):

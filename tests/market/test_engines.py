@@ -1,6 +1,6 @@
 """The compiled engine against the agent engine, its reference, to the bit.
 
-``market._compiled.run_market`` restates ``FarmerModel._step`` (the order rules of
+``market.kernels.run_market`` restates ``FarmerModel._step`` (the order rules of
 ``agents.traders``, the market maker's sum and impact, the fills) in numba and draws the same
 random numbers in the same order. For the same seed both engines must give identical series,
 identical trader books and leave the generator in the same state, for any population.

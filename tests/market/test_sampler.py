@@ -2,7 +2,7 @@
 
 ``docs/model.md``, step 1: every trader i is active at a step with probability p_i,
 independently of every other trader and of every other step. ``ActivationSampler.draw`` (pure
-Python, the reference) and ``market._compiled.sample_active`` must draw the same numbers in the
+Python, the reference) and ``market.kernels.sample_active`` must draw the same numbers in the
 same order, so they give identical active sets and leave the generator in the same state.
 """
 
@@ -13,7 +13,7 @@ import pytest
 from scipy import stats
 
 from market import ActivationSampler
-from market._compiled import sample_active
+from market.kernels import sample_active
 from market.sampler import MAX_EXACT_BINS
 
 

@@ -25,7 +25,7 @@ The homogeneous part of the aggregate law (``docs/model.md``, paper section 2.5)
 is the random companion map ``X_{n+1} = J(n) X_n`` on the window
 ``X_n = (r_{n-theta_max}, ..., r_n)``. Applying ``J(n)`` shifts the window by one and computes
 one new component, so both kernels keep the window as a ring buffer and spend, per step, the
-cost of drawing the active set (:func:`market._compiled.sample_active`, the engine's own
+cost of drawing the active set (:func:`market.kernels.sample_active`, the engine's own
 sampler, fed the same numpy Generator) plus one multiply-add per active trader. By linearity
 ``sum_theta A_n(theta) r_{n-theta}`` is accumulated trader by trader, so ``A_n`` is never
 materialised and nothing costs O(theta_max) per step.

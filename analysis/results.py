@@ -1,4 +1,5 @@
-"""The common face of every analysis result: a frozen dataclass with ``summary()`` and ``plot()``.
+"""The common face of every analysis result: a frozen dataclass with ``summary()``, ``to_dict()``
+and ``plot()``.
 
 Results keep the raw diagnostic (e.g. the Hill estimate for every k) and the fitted values
 (e.g. the plateau and its standard error) in separate fields; ``summary()`` is a short
@@ -9,7 +10,19 @@ from __future__ import annotations
 
 
 class Result:
-    """Mixin for frozen result dataclasses: ``__str__`` is ``summary()``."""
+    """Mixin for frozen result dataclasses: ``__str__`` is ``summary()``, ``to_dict()`` is JSON.
+
+    ``to_dict()`` returns every field as plain Python (lists for arrays, None for NaN and inf),
+    so that ``json.dumps(result.to_dict(), allow_nan=False)`` works; a subclass overrides it
+    where a field is large or derived (it then says so).
+    """
+
+    def to_dict(self) -> dict:
+        import dataclasses
+
+        from .common import jsonable
+
+        return {f.name: jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
     def summary(self) -> str:  # pragma: no cover - every subclass overrides it
         raise NotImplementedError

@@ -1,0 +1,124 @@
+"""What every estimator of :mod:`analysis` shares: input checks, the generator, a fit, JSON.
+
+Kept here, public, so that no module reaches into another's private names:
+
+- :func:`as_generator`: the one way an ``rng`` argument becomes a ``numpy.random.Generator``
+  (an int seed or a Generator, nothing else); the model uses the same function.
+- :func:`real_series`: a finite, real, 1-D float64 array, or a ``ValueError`` naming the argument.
+- :func:`ols_line`: least squares of ``y`` on ``x`` with the textbook standard errors.
+- :func:`jsonable`: numpy scalars and arrays to plain Python, NaN and inf to None.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["as_generator", "check_integer", "real_series", "ols_line", "jsonable"]
+
+
+def as_generator(rng, name: str = "rng") -> np.random.Generator:
+    """Return ``rng`` as a ``numpy.random.Generator``: an int seed >= 0 or a Generator."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, numbers.Integral) and not isinstance(rng, (bool, np.bool_)):
+        if rng < 0:
+            raise ValueError(f"{name}: seed must be a non-negative integer, got {rng!r}")
+        return np.random.default_rng(int(rng))
+    raise ValueError(
+        f"{name}: expected an int seed or a numpy.random.Generator, got {rng!r} "
+        f"({type(rng).__name__})"
+    )
+
+
+def check_integer(name: str, value, lo: int, hi: int | None = None) -> int:
+    """``value`` as an int in ``[lo, hi]`` (``hi`` None: no upper bound), or a ValueError."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name}: expected an integer, got {value!r}")
+    if value < lo or (hi is not None and value > hi):
+        bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"{name}: expected an integer {bound}, got {value!r}")
+    return int(value)
+
+
+def real_series(x, name: str = "x", min_size: int = 2) -> np.ndarray:
+    """Return ``x`` as a finite 1-D float64 array of at least ``min_size`` real numbers.
+
+    Complex and boolean input is refused rather than silently converted (a complex array
+    would lose its imaginary part, a boolean one is not a series of numbers).
+    """
+    if np.iscomplexobj(x):
+        raise ValueError(f"{name}: expected real numbers, got a complex array")
+    if isinstance(x, np.ndarray) and x.dtype == np.bool_:
+        raise ValueError(f"{name}: expected real numbers, got a boolean array")
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: expected a 1-D array of real numbers ({exc})") from None
+    if arr.ndim != 1:
+        raise ValueError(f"{name}: expected a 1-D array, got shape {arr.shape}")
+    if arr.size == 0:
+        raise ValueError(f"{name}: the series is empty")
+    if arr.size < min_size:
+        raise ValueError(f"{name}: need at least {min_size} points, got {arr.size}")
+    finite = np.isfinite(arr)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite)[0])
+        raise ValueError(f"{name}: contains NaN or inf (first at index {bad}: {arr[bad]!r})")
+    return arr
+
+
+def ols_line(x: np.ndarray, y: np.ndarray):
+    """Least squares ``y = intercept + slope x``.
+
+    Returns ``(slope, intercept, se_slope, se_intercept, r_squared, ssr)``; the standard errors
+    assume independent, homoscedastic residuals (NaN with fewer than three points).
+    """
+    m = x.size
+    xm, ym = x.mean(), y.mean()
+    dx, dy = x - xm, y - ym
+    sxx = float(dx @ dx)
+    slope = float(dx @ dy) / sxx
+    intercept = ym - slope * xm
+    resid = dy - slope * dx
+    ssr = float(resid @ resid)
+    sst = float(dy @ dy)
+    s2 = ssr / (m - 2) if m > 2 else math.nan
+    se_slope = math.sqrt(s2 / sxx)
+    se_intercept = math.sqrt(s2 * (1.0 / m + xm * xm / sxx))
+    r2 = 1.0 - ssr / sst if sst > 0 else math.nan
+    return slope, float(intercept), se_slope, se_intercept, r2, ssr
+
+
+def jsonable(value):
+    """Plain-JSON version of ``value``, recursively.
+
+    Numpy scalars and arrays become Python numbers and lists, NaN and inf become None, paths
+    become strings, dataclasses and objects with ``to_dict()`` become their dicts.
+    """
+    if hasattr(value, "to_dict") and callable(value.to_dict) and not isinstance(value, type):
+        return jsonable(value.to_dict())
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return [jsonable(v) for v in value.tolist()]
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (numbers.Integral, np.integer)):
+        return int(value)
+    if isinstance(value, (numbers.Real, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, Path):
+        return str(value)
+    if hasattr(value, "to_dict"):  # pandas objects
+        return jsonable(value.to_dict())
+    return value

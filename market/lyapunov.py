@@ -1,0 +1,475 @@
+r"""Lyapunov exponents of the linear random Farmer model and its critical point.
+
+The market's side of the computation: this module iterates the model's random companion map
+with the engines' own sampler (:mod:`market.kernels`) and hands the raw growth to the
+estimators of :mod:`analysis.lyapunov`, which know nothing of markets.
+
+Paper section 2.5 and ``docs/model.md`` ("Both kinds"): the homogeneous part of the aggregate law
+
+.. math::
+
+    r_{n+1} = -(\alpha^{vi}_n - \alpha^{tf}_n)\, r_n - \sum_{\theta=1}^{\theta_{max}}
+              A_n(\theta)\, r_{n-\theta},
+
+with :math:`\alpha^{vi}_n` (:math:`\alpha^{tf}_n`) the normalised capital
+:math:`\alpha_i = c_i/\lambda` of the value investors (trend followers) active at step ``n`` and
+:math:`A_n(\theta)` that of the active trend followers of lag :math:`\theta`, is the random
+linear map :math:`X_{n+1} = J(n) X_n` on the window
+:math:`X_n = (r_{n-\theta_{max}}, \dots, r_n)` of dimension :math:`\theta_{max} + 1`. ``J(n)``
+is a companion matrix: ones on the superdiagonal and the last row
+
+.. math::
+
+    \bigl(-A_n(\theta_{max}), \dots, -A_n(1),\; -(\alpha^{vi}_n - \alpha^{tf}_n)\bigr).
+
+(The paper's eq. "matrix" prints :math:`+\Delta\alpha_n` in the last entry; the sign derived from
+the per-trader orders, used here, is :math:`-\Delta\alpha_n`.) The active sets are i.i.d. over
+steps, so by the Furstenberg--Kesten and Oseledets theorems the exponents
+
+.. math::
+
+    \lambda_1 = \lim_{n\to\infty} \frac{1}{n} \log \| J(n) \cdots J(1)\, x \|
+    \ge \lambda_2 \ge \dots
+
+exist and are almost surely constant. Negative :math:`\lambda_1`: stationary returns; zero: the
+critical point with on-off intermittency; positive: explosion.
+
+Functions
+---------
+:func:`largest_lyapunov`
+    :math:`\lambda_1` by iterating one tangent vector with the engine's own activation sampler,
+    at a cost per step proportional to the number of active traders (not to ``N`` nor to
+    :math:`\theta_{max}`), with a batch-means standard error.
+:func:`lyapunov_spectrum`
+    The leading ``k`` exponents by QR re-orthonormalisation (small dimensions).
+:func:`critical_capital`, :func:`critical_activity`
+    The common capital ``c`` (activity ``p``) at which :math:`\lambda_1 = 0`, by bracketing and
+    Brent's method on common random numbers.
+
+Exactly zero products
+---------------------
+If the tangent vector becomes exactly zero the exponent is :math:`-\infty`, and it is reported
+so (with ``collapsed=True``), never as NaN. This happens, for instance, with value investors
+only when no one may be active at a step (``K_n = 0`` has positive probability). More
+generally, whenever a step with no active trader has positive probability
+``q = prod_i (1 - p_i)``, ``dim`` consecutive empty steps (probability ``q**dim``) map every
+vector to zero, so the exact :math:`\lambda_1` is :math:`-\infty`; the finite-time estimate
+reported here is the physically relevant quantity as long as ``q**dim`` is negligible against
+``1 / steps`` (each result states ``q``).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+from dataclasses import replace
+
+import numpy as np
+
+from analysis.common import as_generator, check_integer
+from analysis.lyapunov import (
+    CriticalPointResult,
+    LyapunovResult,
+    LyapunovSpectrumResult,
+    batch_plan,
+    check_slope_step,
+    expand_bracket,
+    growth_result,
+    sign_word,
+    spectrum_result,
+    zero_crossing,
+)
+
+from .kernels import MAX_TOTAL_ALPHA, largest_exponent_kernel, spectrum_kernel
+from .population import Population, build_population
+from .sampler import ActivationSampler
+
+__all__ = [
+    "largest_lyapunov",
+    "lyapunov_spectrum",
+    "critical_capital",
+    "critical_activity",
+    "MAX_FULL_SPECTRUM_DIM",
+]
+
+#: :func:`lyapunov_spectrum` computes the full spectrum (``k=None``) up to this dimension;
+#: beyond it ``k`` must be given (the cost per step grows as ``dim * k**2``).
+MAX_FULL_SPECTRUM_DIM = 32
+#: Halvings by 4 of the lower end of the default activity bracket before giving up.
+_MAX_EXPANSIONS = 30
+
+
+def _fmt(x, digits=4):
+    return f"{x:.{digits}g}" if math.isfinite(x) else str(x)
+
+
+def _population(obj) -> Population:
+    """Return the :class:`Population` of ``obj`` (a Population or anything with one)."""
+    pop = getattr(obj, "population", obj)
+    if not isinstance(pop, Population):
+        raise ValueError(
+            f"population: expected a market.population.Population (or a model with a "
+            f".population), got {type(obj).__name__}"
+        )
+    if pop.n == 0:
+        raise ValueError("population: the market has no traders (N = 0)")
+    total = float(np.sum(pop.alpha))
+    if not (math.isfinite(total) and total <= MAX_TOTAL_ALPHA):
+        raise ValueError(
+            f"population: the total normalised capital sum(c_i / lambda) = {total!r} must be "
+            f"finite and at most {MAX_TOTAL_ALPHA:g}"
+        )
+    return pop
+
+
+def _generator(rng):
+    """``(Generator, seed)``: ``None`` draws a fresh seed from OS entropy (as
+    :class:`market.FarmerModel` does) so that the result can say how to reproduce it; an int is
+    its own seed; a Generator has none to report."""
+    if rng is None:
+        rng = int(np.random.SeedSequence().entropy)
+    seed = int(rng) if isinstance(rng, numbers.Integral) and not isinstance(rng, bool) else None
+    return as_generator(rng), seed
+
+
+def _empty_step_probability(pop: Population) -> float:
+    with np.errstate(divide="ignore"):  # p_i = 1 gives log 0 = -inf, i.e. probability 0
+        return float(np.exp(np.sum(np.log1p(-pop.activity))))
+
+
+def largest_lyapunov(
+    population,
+    steps: int = 10**6,
+    rng=None,
+    *,
+    transient: int | None = None,
+    renormalize_every: int | None = None,
+    batches: int | None = None,
+) -> LyapunovResult:
+    """Largest Lyapunov exponent of the random companion map ``X_{n+1} = J(n) X_n``.
+
+    A unit tangent vector, drawn from ``rng``, is iterated with the active sets drawn by the
+    engine's sampler (:func:`market.kernels.sample_active`) from the same generator. The
+    window is kept as a ring buffer of length ``theta_max + 1``: applying ``J(n)`` computes the
+    one new component from the active traders and shifts the rest, so a step costs
+    O(active traders). The log of the norm is accumulated at every renormalisation.
+
+    Parameters
+    ----------
+    population : Population or object with a ``.population``
+        The traders (e.g. a :class:`market.FarmerModel`).
+    steps : int
+        Measured steps (>= 1), after the transient.
+    rng : int, numpy.random.Generator or None
+        Seed or generator for the initial vector and the activations; a Generator's state
+        advances in place. None draws a fresh seed, reported as :attr:`LyapunovResult.seed`.
+    transient : int, optional
+        Steps iterated first and discarded; default ``max(10 * dim, steps // 100)``.
+    renormalize_every : int, optional
+        Period of the bookkeeping renormalisations, which are the points of the running
+        estimate; default ``max(100, dim)``. Overflow and underflow are prevented independently
+        of it: the vector is renormalised whenever its new component exceeds 1e100, or when the
+        whole window has fallen below 1e-100.
+    batches : int, optional
+        Consecutive batches for the batch-means standard error (``1 <= batches <= steps``);
+        default ``min(100, steps)``.
+
+    Returns
+    -------
+    LyapunovResult
+
+    Raises
+    ------
+    ValueError
+        For a non-population argument, an empty population, ``steps < 1``, a bad
+        ``transient``, ``renormalize_every`` or ``batches``, or an ``rng`` that is neither an
+        int seed nor a Generator.
+
+    Notes
+    -----
+    The dimension is ``theta_max + 1`` (1 for value investors only, where the map is
+    multiplication by ``-alpha^vi_n`` and ``lambda_1 = E[log alpha^vi_n]``). Exactly zero
+    vectors are detected and reported as ``-inf`` (see the module docstring).
+    """
+    pop = _population(population)
+    dim = pop.max_lag + 1
+    steps, batches, transient, ends = batch_plan(steps, batches, transient, dim)
+    every = max(100, dim) if renormalize_every is None else renormalize_every
+    every = check_integer("renormalize_every", every, 1)
+    rng, seed = _generator(rng)
+
+    checkpoints = np.union1d(np.arange(every, steps + 1, every, dtype=np.int64), ends)
+    sampler = ActivationSampler(pop.activity)
+    x0 = rng.standard_normal(dim)
+    x0 /= np.linalg.norm(x0)
+    cum, collapse = largest_exponent_kernel(
+        rng,
+        sampler.members,
+        sampler.bin_ptr,
+        sampler.bin_rate,
+        sampler.accept,
+        np.ascontiguousarray(pop.alpha, dtype=np.float64),
+        np.ascontiguousarray(pop.lag, dtype=np.int64),
+        x0,
+        transient,
+        checkpoints,
+    )
+    return growth_result(cum, checkpoints, ends, collapse, transient=transient, dimension=dim,
+                         renormalize_every=every,
+                         empty_step_probability=_empty_step_probability(pop), seed=seed)
+
+
+def lyapunov_spectrum(
+    population,
+    steps: int = 10**5,
+    rng=None,
+    k: int | None = None,
+    *,
+    transient: int | None = None,
+    reorthonormalize_every: int = 1,
+    batches: int | None = None,
+) -> LyapunovSpectrumResult:
+    """Leading ``k`` Lyapunov exponents by QR re-orthonormalisation.
+
+    ``k`` orthonormal tangent vectors are iterated with the same active sets for all (drawn
+    by the engine's sampler); every ``reorthonormalize_every`` steps they are replaced by the
+    ``Q`` of their QR factorisation and ``log |R_jj|`` is accumulated for exponent ``j``.
+
+    Parameters
+    ----------
+    population : Population or object with a ``.population``
+    steps : int
+        Measured steps (>= 1), after the transient.
+    rng : int, numpy.random.Generator or None
+        Seed or generator for the initial vectors and the activations (None: a fresh seed,
+        reported in the result).
+    k : int, optional
+        Number of exponents, ``1 <= k <= dim``. Default: all ``dim`` of them, allowed only up
+        to :data:`MAX_FULL_SPECTRUM_DIM`; a ``k`` above it is computed with a warning (the
+        cost per step grows as ``dim * k**2``).
+    transient : int, optional
+        Default ``max(10 * dim, steps // 100)``.
+    reorthonormalize_every : int
+        Steps between QR factorisations (>= 1). Vectors separate by ``exp(lambda_1 -
+        lambda_k)`` per step, so 1 (the default) is the safe choice when the spectrum is wide.
+    batches : int, optional
+        Default ``min(100, steps)``.
+
+    Returns
+    -------
+    LyapunovSpectrumResult
+
+    Raises
+    ------
+    ValueError
+        For bad arguments, ``k`` outside ``[1, dim]``, or ``k=None`` with
+        ``dim > MAX_FULL_SPECTRUM_DIM``.
+    """
+    pop = _population(population)
+    dim = pop.max_lag + 1
+    if k is None:
+        if dim > MAX_FULL_SPECTRUM_DIM:
+            raise ValueError(
+                f"k: the full spectrum is computed up to dimension {MAX_FULL_SPECTRUM_DIM}, this "
+                f"population has dimension {dim} (theta_max + 1); pass k <= {dim} for the "
+                f"leading k exponents (cost ~ dim * k**2 per step)"
+            )
+        k = dim
+    k = check_integer("k", k, 1, dim)
+    if k > MAX_FULL_SPECTRUM_DIM:
+        warnings.warn(
+            f"lyapunov_spectrum: k = {k} exponents of dimension {dim} cost ~{dim * k * k} flops "
+            f"per QR step; this may take long",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    steps, batches, transient, ends = batch_plan(steps, batches, transient, dim)
+    every = check_integer("reorthonormalize_every", reorthonormalize_every, 1)
+    rng, seed = _generator(rng)
+
+    sampler = ActivationSampler(pop.activity)
+    q0 = np.ascontiguousarray(np.linalg.qr(rng.standard_normal((dim, k)))[0])
+    sums = spectrum_kernel(
+        rng,
+        sampler.members,
+        sampler.bin_ptr,
+        sampler.bin_rate,
+        sampler.accept,
+        np.ascontiguousarray(pop.alpha, dtype=np.float64),
+        np.ascontiguousarray(pop.lag, dtype=np.int64),
+        q0,
+        transient,
+        ends,
+        every,
+    )
+    return spectrum_result(sums, ends, transient=transient, dimension=dim,
+                           reorthonormalize_every=every,
+                           empty_step_probability=_empty_step_probability(pop), seed=seed)
+
+
+def _critical(name, make, default_bracket, bracket, steps, rng, xtol, slope_step, lo_limit,
+              hi_limit, kwargs):
+    """Draw the common seed once, then find where lambda_1 of ``make(x)`` crosses zero."""
+    seed = int(rng.integers(np.iinfo(np.int64).max))
+
+    def exponent_at(x):
+        return largest_lyapunov(make(x), steps, np.random.default_rng(seed), **kwargs)
+
+    found = zero_crossing(name, exponent_at, bracket, default_bracket=default_bracket,
+                          xtol=xtol, slope_step=slope_step, lo_limit=lo_limit,
+                          hi_limit=hi_limit, seed=seed)
+    return replace(found, population=make(found.value))
+
+
+def critical_capital(
+    n_value: int,
+    n_trend: int,
+    activity,
+    lag,
+    liquidity: float = 1.0,
+    steps: int = 10**6,
+    rng=None,
+    bracket=None,
+    xtol: float | None = None,
+    *,
+    transient: int | None = None,
+    batches: int | None = None,
+    renormalize_every: int | None = None,
+    slope_step: float = 0.05,
+) -> CriticalPointResult:
+    """The common capital ``c`` at which the largest Lyapunov exponent is zero.
+
+    Every trader gets capital ``c``; counts, activity, lags and liquidity are fixed. The lags
+    are drawn once (when ``lag`` is a range), then a seed is drawn once from ``rng`` and every
+    evaluation of :math:`\\lambda_1(c)` restarts ``numpy.random.default_rng(seed)``: the initial
+    vector and the active sets are then the same for every ``c`` (common random numbers), so
+    :math:`\\lambda_1(c)` is a deterministic, smooth-ish function whose root Brent's method
+    (``scipy.optimize.brentq``) finds.
+
+    Parameters
+    ----------
+    n_value, n_trend : int
+        Numbers of value investors and trend followers.
+    activity : float, sequence or mapping
+        ``p_i`` as accepted by :func:`market.population.build_population`.
+    lag : int, sequence or (min, max) tuple
+        Trend-follower lags as accepted by ``build_population`` (a range is drawn from ``rng``).
+    liquidity : float
+        ``lambda``.
+    steps : int
+        Measured steps of each evaluation.
+    rng : int, numpy.random.Generator or None
+        Draws the lags (when ``lag`` is a range), then the common seed; None: fresh entropy.
+    bracket : (lo, hi), optional
+        Capitals with exponents of opposite signs. Default: search outwards by factors of 4
+        from ``c = lambda / sum_i p_i`` (where the expected active capital is ``lambda``).
+    xtol : float, optional
+        Absolute tolerance on ``c``; default ``1e-4 * hi``.
+    transient, batches, renormalize_every
+        Passed to :func:`largest_lyapunov`.
+    slope_step : float
+        Relative half-width of the central difference giving the slope at the root.
+
+    Returns
+    -------
+    CriticalPointResult
+
+    Raises
+    ------
+    ValueError
+        If the bracket does not straddle zero (the two signs are named), no sign change is
+        found, or an argument is invalid.
+
+    Notes
+    -----
+    The uncertainty of ``c*`` is the delta method, ``stderr(lambda_1(c*)) / slope``: with common
+    random numbers the whole curve moves with the seed, by about the standard error of
+    :math:`\\lambda_1`. Repeating the call with independent seeds is the direct check.
+    """
+    rng, _ = _generator(rng)
+    base = build_population(
+        n_value, n_trend, capital=1.0, activity=activity, lag=lag, liquidity=liquidity, rng=rng
+    )
+    _population(base)
+    slope_step = check_slope_step(slope_step)
+    check_integer("steps", steps, 1)
+    n = base.n
+
+    def make(c):
+        return replace(base, capital=np.full(n, c))
+
+    def default_bracket(evaluate):
+        total_p = float(np.sum(base.activity))
+        if total_p == 0:
+            raise ValueError(
+                "activity: every trader has activity 0, so lambda_1 = -inf for every capital"
+            )
+        return expand_bracket(evaluate, base.liquidity / total_p, "capital", math.inf)
+
+    return _critical("capital", make, default_bracket, bracket, steps, rng, xtol, slope_step,
+                     0.0, math.inf, dict(transient=transient, batches=batches,
+                                   renormalize_every=renormalize_every))
+
+
+def critical_activity(
+    n_value: int,
+    n_trend: int,
+    capital,
+    lag,
+    liquidity: float = 1.0,
+    steps: int = 10**6,
+    rng=None,
+    bracket=None,
+    xtol: float | None = None,
+    *,
+    transient: int | None = None,
+    batches: int | None = None,
+    renormalize_every: int | None = None,
+    slope_step: float = 0.05,
+) -> CriticalPointResult:
+    """The common activity ``p`` at which the largest Lyapunov exponent is zero.
+
+    As :func:`critical_capital` with the roles of capital and activity exchanged: ``capital``
+    is fixed (anything ``build_population`` accepts) and every trader gets activity ``p``.
+    With common random numbers the sampler's exponential draws are shared across ``p`` (the
+    gaps scale with ``1 / -log(1 - p)``), so the active sets change little with ``p``.
+
+    The default bracket starts from ``[1/4, 1]`` and divides the lower end by 4 until the
+    exponent is negative; a ValueError says so if :math:`\\lambda_1(1) \\le 0` (no critical
+    activity in ``(0, 1]``). Other parameters and the result are as in
+    :func:`critical_capital`.
+    """
+    rng, _ = _generator(rng)
+    base = build_population(
+        n_value, n_trend, capital=capital, activity=1.0, lag=lag, liquidity=liquidity, rng=rng
+    )
+    _population(base)
+    slope_step = check_slope_step(slope_step)
+    check_integer("steps", steps, 1)
+    n = base.n
+
+    def make(p):
+        return replace(base, activity=np.full(n, p))
+
+    def default_bracket(evaluate):
+        top = evaluate(1.0)
+        if not top > 0:
+            raise ValueError(
+                f"activity: lambda_1 = {_fmt(top)} ({sign_word(top)}) even with every trader "
+                f"active at every step (p = 1); there is no critical activity in (0, 1]"
+            )
+        lo, hi = 0.25, 1.0
+        for _ in range(_MAX_EXPANSIONS):
+            if evaluate(lo) <= 0:
+                return lo, hi
+            lo, hi = lo / 4, lo
+        raise ValueError(
+            f"activity: lambda_1 is still non-negative at p = {lo * 4:.3g}; no sign change found"
+        )
+
+    return _critical("activity", make, default_bracket, bracket, steps, rng, xtol, slope_step,
+                     0.0, 1.0, dict(transient=transient, batches=batches,
+                                   renormalize_every=renormalize_every))
+
+

@@ -1,0 +1,455 @@
+"""Tests of market.lyapunov (with the estimators of analysis.lyapunov): analytic exponents, a dense numpy reference, critical points."""
+
+import dataclasses
+import math
+import types
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from scipy import stats  # noqa: E402
+
+from analysis.lyapunov import (  # noqa: E402
+    CriticalPointResult,
+    LyapunovResult,
+    LyapunovSpectrumResult,
+)
+from market.lyapunov import (  # noqa: E402
+    MAX_FULL_SPECTRUM_DIM,
+    critical_activity,
+    critical_capital,
+    largest_lyapunov,
+    lyapunov_spectrum,
+)
+from market import FarmerModel  # noqa: E402
+from market.population import Population, build_population  # noqa: E402
+from market.sampler import ActivationSampler  # noqa: E402
+
+# --------------------------------------------------------------------------- helpers
+
+
+def companion(a_vi, lag_capital):
+    """Dense J of docs/model.md: ones on the superdiagonal, last row -A(theta), -(a_vi - a_tf)."""
+    dim = max(lag_capital, default=0) + 1
+    j = np.zeros((dim, dim))
+    j[np.arange(dim - 1), np.arange(1, dim)] = 1.0
+    a_tf = sum(lag_capital.values())
+    j[-1, -1] = -(a_vi - a_tf)
+    for theta, a in lag_capital.items():
+        j[-1, dim - 1 - theta] -= a
+    return j
+
+
+def always_active(value_capital, trend):
+    """Population of always-active traders; ``trend`` is a list of (lag, capital)."""
+    return build_population(
+        len(value_capital),
+        len(trend),
+        capital=list(value_capital) + [c for _, c in trend],
+        activity=1.0,
+        lag=[theta for theta, _ in trend] if trend else 1,
+    )
+
+
+def reference_cumulative_log(pop, steps, seed, transient, checkpoints):
+    """Plain numpy path: dense J(n) from the pure-Python sampler, renormalised every step."""
+    rng = np.random.default_rng(seed)
+    dim = pop.max_lag + 1
+    x = rng.standard_normal(dim)
+    x /= np.linalg.norm(x)
+    sampler = ActivationSampler(pop.activity)
+    out = np.empty(sampler.members.size, dtype=np.int64)
+    alpha, lag = pop.alpha, pop.lag
+    wanted = set(int(c) for c in checkpoints)
+    log_total, cum = 0.0, []
+    for step in range(1, transient + steps + 1):
+        active = out[: sampler.draw(rng, out)]
+        vi, tf = active[lag[active] == 0], active[lag[active] > 0]
+        lag_capital = {}
+        for i in tf:
+            lag_capital[int(lag[i])] = lag_capital.get(int(lag[i]), 0.0) + alpha[i]
+        j = companion(alpha[vi].sum(), lag_capital)
+        # companion() sizes J by the largest lag present; embed it in the full window.
+        full = np.zeros((dim, dim))
+        full[np.arange(dim - 1), np.arange(1, dim)] = 1.0
+        full[-1, dim - j.shape[0] :] = j[-1]
+        x = full @ x
+        norm = np.linalg.norm(x)
+        x /= norm
+        if step > transient:
+            log_total += math.log(norm)
+            if step - transient in wanted:
+                cum.append(log_total)
+    return np.array(cum)
+
+
+# --------------------------------------------------------------------------- analytic cases
+
+
+@pytest.mark.parametrize("capital, a", [([0.2, 0.3, 0.3], 0.8), ([0.5, 1.5], 2.0)])
+def test_constant_ar1_exponent_is_log_a(capital, a):
+    # r_{n+1} = -a r_n at every step: the log growth is exactly log a per step (a = 2 over
+    # 20000 steps also exercises the overflow guard: 2**20000 is not a float).
+    res = largest_lyapunov(build_population(len(capital), 0, capital=capital), 20_000, rng=3)
+    assert res.dimension == 1
+    assert not res.collapsed
+    assert res.exponent == pytest.approx(math.log(a), rel=1e-12, abs=1e-12)
+    assert np.allclose(res.batch_exponents, math.log(a), rtol=1e-10, atol=1e-12)
+    assert res.stderr < 1e-10
+
+
+def test_zero_multiplier_with_positive_probability_gives_minus_inf():
+    # Three value investors with p = 1/2: K_n = 0 with probability 1/8, then r = 0 forever.
+    res = largest_lyapunov(build_population(3, 0, capital=0.5, activity=0.5), 10_000, rng=0)
+    assert res.collapsed
+    assert res.exponent == -math.inf
+    assert not math.isnan(res.exponent)
+    assert res.collapse_step is not None and res.collapse_step >= 1
+    assert res.empty_step_probability == pytest.approx(0.125)
+    assert "-inf" in res.summary()
+    assert np.all(res.running_exponent[-1:] == -math.inf)
+
+
+@pytest.mark.parametrize("n_trend, lag", [(0, 1), (2, 3)])
+def test_nobody_ever_active_gives_minus_inf(n_trend, lag):
+    pop = build_population(2, n_trend, capital=0.3, activity=0.0, lag=lag)
+    res = largest_lyapunov(pop, 1000, rng=1)
+    assert res.collapsed and res.exponent == -math.inf
+    assert res.dimension == (lag + 1 if n_trend else 1)
+    # J(n) is the pure shift: the window is zero after `dimension` steps.
+    assert res.collapse_step <= res.dimension
+
+
+def test_iid_multiplier_matches_binomial_expectation():
+    # Two always-active value investors keep alpha_n >= 0.4 > 0, so
+    # lambda = E[log(0.4 + 0.05 K)], K ~ Binomial(20, 0.3), exactly.
+    n_rand, p, steps = 20, 0.3, 200_000
+    pop = build_population(
+        2 + n_rand, 0, capital=[0.2, 0.2] + [0.05] * n_rand, activity=[1.0, 1.0] + [p] * n_rand
+    )
+    k = np.arange(n_rand + 1)
+    pmf = stats.binom.pmf(k, n_rand, p)
+    logs = np.log(0.4 + 0.05 * k)
+    exact = float(pmf @ logs)
+    sd = math.sqrt(float(pmf @ (logs - exact) ** 2))
+    se = sd / math.sqrt(steps)
+    res = largest_lyapunov(pop, steps, rng=11)
+    assert abs(res.exponent - exact) < 4 * se
+    # Independent steps: the batch-means error estimates the exact one (100 batches: ~7 %).
+    assert res.batches == 100
+    assert 0.7 * se < res.stderr < 1.3 * se
+    assert abs(res.batch_lag1) < 4 / math.sqrt(res.batches)
+
+
+CONSTANT_CASES = [
+    (0.5, {1: 0.2, 2: 0.3, 3: 0.1}),  # stable, dominant complex pair
+    (0.2, {1: 0.9, 3: 0.4, 4: 0.3}),  # explosive
+    (1.5, {2: 0.4, 3: 0.3}),  # dominant real eigenvalue, no trader of lag 1
+]
+
+
+def _population_for(a_vi, lag_capital):
+    # Split each aggregate over two traders, so the sums are really accumulated.
+    trend = [(theta, a / 2) for theta, a in lag_capital.items() for _ in range(2)]
+    return always_active([a_vi / 2, a_vi / 2], trend)
+
+
+@pytest.mark.parametrize("a_vi, lag_capital", CONSTANT_CASES)
+def test_constant_companion_exponent_is_log_spectral_radius(a_vi, lag_capital):
+    steps = 20_000
+    j = companion(a_vi, lag_capital)
+    expected = math.log(max(abs(np.linalg.eigvals(j))))
+    # The transient effects in log ||J^T x|| are O(1), hence an O(1/steps) error.
+    tol = 10 / steps
+    # The test can tell the documented sign of the last entry from the paper's misprint.
+    misprint = j.copy()
+    misprint[-1, -1] = a_vi - sum(lag_capital.values())
+    assert abs(math.log(max(abs(np.linalg.eigvals(misprint)))) - expected) > 5 * tol
+
+    res = largest_lyapunov(_population_for(a_vi, lag_capital), steps, rng=5)
+    assert res.dimension == j.shape[0]
+    assert abs(res.exponent - expected) < tol
+
+
+@pytest.mark.parametrize("a_vi, lag_capital", CONSTANT_CASES)
+def test_qr_spectrum_of_constant_companion_is_sorted_log_moduli(a_vi, lag_capital):
+    steps = 20_000
+    j = companion(a_vi, lag_capital)
+    expected = np.sort(np.log(np.abs(np.linalg.eigvals(j))))[::-1]
+    res = lyapunov_spectrum(_population_for(a_vi, lag_capital), steps, rng=2)
+    assert isinstance(res, LyapunovSpectrumResult)
+    assert res.k == res.dimension == j.shape[0]
+    np.testing.assert_allclose(res.exponents, expected, atol=10 / steps)
+    # Oseledets: the exponents sum to E log |det J| (here log A(theta_max), constant).
+    assert res.exponents.sum() == pytest.approx(math.log(abs(np.linalg.det(j))), abs=1e-6)
+
+
+def test_spectrum_leading_exponent_agrees_with_largest_lyapunov():
+    pop = build_population(
+        4, 4, capital=[0.3, 0.2, 0.25, 0.1, 0.2, 0.15, 0.3, 0.1],
+        activity=[0.9, 0.6, 0.8, 1.0, 0.7, 0.5, 0.9, 0.8], lag=[1, 2, 2, 3],
+    )
+    lam = largest_lyapunov(pop, 50_000, rng=7)
+    spec = lyapunov_spectrum(pop, 50_000, rng=8, k=2)
+    assert spec.exponents[0] >= spec.exponents[1]
+    assert abs(spec.exponents[0] - lam.exponent) < 4 * math.hypot(lam.stderr, spec.stderr[0])
+
+
+def test_singular_steps_give_minus_inf_exponents():
+    # The only trend follower has lag 2 and p = 1/2. While it is inactive J(n) is the shift with
+    # last row (0, 0, -0.6): rank 2, and two such steps in a row (probability 1/4) give a product
+    # of rank 1, which no later step can raise. So lambda_2 = lambda_3 = -inf while lambda_1 is
+    # finite.
+    pop = build_population(1, 1, capital=[0.6, 0.3], activity=[1.0, 0.5], lag=2)
+    res = lyapunov_spectrum(pop, 5000, rng=4)
+    assert math.isfinite(res.exponents[0])
+    assert np.all(res.exponents[1:] == -math.inf)
+    assert np.all(np.isnan(res.stderr[1:]))
+    assert not np.any(np.isnan(res.exponents))
+    lam = largest_lyapunov(pop, 5000, rng=5)
+    assert abs(res.exponents[0] - lam.exponent) < 4 * math.hypot(lam.stderr, res.stderr[0])
+
+
+# --------------------------------------------------------------------------- compiled vs reference
+
+
+REFERENCE_POPULATIONS = {
+    "mixed": dict(
+        value_investors=3,
+        trend_followers=4,
+        capital=[0.3, 0.25, 0.2, 0.15, 0.35, 0.1, 0.2],
+        activity=[0.4, 0.7, 1.0, 0.5, 0.8, 0.9, 0.3],
+        lag=[1, 2, 4, 4],
+    ),
+    "trend_only": dict(
+        value_investors=0,
+        trend_followers=3,
+        capital=[0.6, 0.4, 0.5],
+        activity=[0.9, 0.6, 0.75],
+        lag=[1, 3, 2],
+    ),
+    "value_only": dict(
+        value_investors=4,
+        trend_followers=0,
+        capital=[0.3, 0.2, 0.6, 0.1],
+        activity=[1.0, 0.3, 0.5, 0.8],
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE_POPULATIONS))
+def test_compiled_matches_dense_numpy_reference(name):
+    pop = build_population(**REFERENCE_POPULATIONS[name])
+    steps, transient, seed = 3000, 40, 123
+    res = largest_lyapunov(
+        pop, steps, rng=seed, transient=transient, renormalize_every=7, batches=10
+    )
+    ref = reference_cumulative_log(pop, steps, seed, transient, res.running_steps)
+    assert not res.collapsed
+    np.testing.assert_allclose(res.running_exponent * res.running_steps, ref, rtol=1e-10)
+    assert res.exponent == pytest.approx(ref[-1] / steps, rel=1e-10)
+
+
+def test_same_seed_same_result_and_generator_advances():
+    pop = build_population(**REFERENCE_POPULATIONS["mixed"])
+    a = largest_lyapunov(pop, 2000, rng=9)
+    b = largest_lyapunov(pop, 2000, rng=np.random.default_rng(9))
+    assert a.exponent == b.exponent
+    np.testing.assert_array_equal(a.batch_exponents, b.batch_exponents)
+    gen = np.random.default_rng(9)
+    first = largest_lyapunov(pop, 2000, rng=gen)
+    second = largest_lyapunov(pop, 2000, rng=gen)
+    assert first.exponent == a.exponent
+    assert second.exponent != first.exponent
+
+
+def test_no_rng_draws_a_fresh_seed_that_reproduces_the_result():
+    pop = build_population(**REFERENCE_POPULATIONS["mixed"])
+    a = largest_lyapunov(pop, 1000)
+    assert isinstance(a.seed, int)
+    assert largest_lyapunov(pop, 1000, rng=a.seed).exponent == a.exponent
+    assert largest_lyapunov(pop, 1000, rng=np.random.default_rng(3)).seed is None
+    spec = lyapunov_spectrum(pop, 500, k=2)
+    assert lyapunov_spectrum(pop, 500, rng=spec.seed, k=2).exponents.tolist() == (
+        spec.exponents.tolist()
+    )
+
+
+def test_accepts_an_object_with_a_population():
+    pop = build_population(**REFERENCE_POPULATIONS["mixed"])
+    model = types.SimpleNamespace(population=pop)
+    via_model = largest_lyapunov(model, 500, rng=1)
+    assert via_model.exponent == largest_lyapunov(pop, 500, rng=1).exponent
+    farmer = FarmerModel(
+        3, 4, capital=[0.3, 0.25, 0.2, 0.15, 0.35, 0.1, 0.2], activity=0.6, lag=[1, 2, 4, 4], rng=0
+    )
+    assert largest_lyapunov(farmer, 500, rng=1).exponent == (
+        largest_lyapunov(farmer.population, 500, rng=1).exponent
+    )
+
+
+def test_result_fields_summary_and_plot():
+    pop = build_population(**REFERENCE_POPULATIONS["mixed"])
+    res = largest_lyapunov(pop, 5000, rng=2, batches=20)
+    assert isinstance(res, LyapunovResult)
+    assert res.steps == 5000 and res.batches == 20 and res.batch_exponents.shape == (20,)
+    assert res.exponent == pytest.approx(np.mean(res.batch_exponents), rel=1e-12)
+    assert res.running_steps[-1] == 5000
+    assert res.running_exponent[-1] == pytest.approx(res.exponent, rel=1e-14)
+    assert "20 batches" in str(res) and f"{res.exponent:.6g}" in res.summary()
+    ax = res.plot()
+    assert len(ax.lines) >= 2 and ax.get_xscale() == "log"
+    plt.close(ax.figure)
+    spec = lyapunov_spectrum(pop, 2000, rng=2)
+    ax = spec.plot()
+    assert "lambda_1" in spec.summary()
+    plt.close(ax.figure)
+
+
+# --------------------------------------------------------------------------- critical points
+
+
+def test_critical_capital_of_value_investors_is_exact():
+    # Value investors only, two always active: lambda_1(c) = log c + E log(2 + K),
+    # K ~ Binomial(20, 0.3), so c* = exp(-E log(2 + K)) and d lambda / dc = 1 / c.
+    n_rand, p, steps = 20, 0.3, 50_000
+    k = np.arange(n_rand + 1)
+    pmf = stats.binom.pmf(k, n_rand, p)
+    logs = np.log(2 + k)
+    mean = float(pmf @ logs)
+    se = math.sqrt(float(pmf @ (logs - mean) ** 2) / steps)
+    exact = math.exp(-mean)
+
+    res = critical_capital(2 + n_rand, 0, [1.0, 1.0] + [p] * n_rand, 1, steps=steps, rng=21)
+    assert isinstance(res, CriticalPointResult)
+    assert abs(math.log(res.value / exact)) < 4 * se
+    # Central difference of log c over c (1 -+ 0.05): 1/c up to 1e-3.
+    assert res.slope == pytest.approx(1 / res.value, rel=2e-3)
+    assert res.stderr == pytest.approx(res.value * res.exponent_stderr, rel=2e-3)
+    assert abs(res.exponent) < 0.5 * res.exponent_stderr
+
+
+def test_critical_capital_of_a_mixed_population():
+    res = critical_capital(
+        10, 10, 0.3, (1, 4), steps=20_000, rng=np.random.default_rng(5), bracket=(0.05, 0.5)
+    )
+    assert res.bracket == (0.05, 0.5)
+    lo, hi = res.final_bracket
+    assert 0.05 <= lo <= res.value <= hi <= 0.5
+    assert abs(res.exponent) < 3 * res.exponent_stderr
+    assert res.stderr > 0 and res.slope > 0
+    ev = res.evaluations.sort_values("capital")
+    assert ev["exponent"].iloc[0] < 0 < ev["exponent"].iloc[-1]
+    # Every evaluation saw the same traders (lags drawn once) and the same random numbers.
+    assert np.array_equal(res.population.capital, np.full(20, res.value))
+    again = largest_lyapunov(res.population, 20_000, rng=np.random.default_rng(res.seed))
+    assert again.exponent == res.exponent
+    # lambda_1 increases with c across the bracket (on a grid coarse against the resolution
+    # of the common-random-number curve; Brent's last steps are closer than that).
+    grid = [
+        largest_lyapunov(
+            dataclasses.replace(res.population, capital=np.full(20, c)),
+            20_000,
+            rng=np.random.default_rng(res.seed),
+        ).exponent
+        for c in np.linspace(0.05, 0.5, 7)
+    ]
+    assert np.all(np.diff(grid) > 0)
+    ax = res.plot()
+    assert len(ax.lines) >= 3
+    plt.close(ax.figure)
+    assert "capital*" in res.summary()
+
+
+def test_critical_capital_default_bracket_search():
+    res = critical_capital(6, 6, 0.5, [1, 2, 2, 3, 1, 2], steps=5000, rng=3)
+    assert res.bracket[0] < res.value < res.bracket[1]
+    assert abs(res.exponent) < 3 * res.exponent_stderr
+
+
+def test_critical_activity_of_a_mixed_population():
+    res = critical_activity(8, 8, 0.3, [1, 2, 3, 1, 2, 3, 1, 2], steps=20_000, rng=4)
+    assert res.parameter == "activity"
+    assert 0 < res.bracket[0] <= res.value <= res.bracket[1] <= 1
+    assert abs(res.exponent) < 3 * res.exponent_stderr
+    assert res.slope > 0
+    assert np.array_equal(res.population.activity, np.full(16, res.value))
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_bad_input_raises_value_error():
+    pop = build_population(**REFERENCE_POPULATIONS["mixed"])
+    with pytest.raises(ValueError, match="steps"):
+        largest_lyapunov(pop, 0, rng=0)
+    with pytest.raises(ValueError, match="steps"):
+        largest_lyapunov(pop, 10.0, rng=0)
+    with pytest.raises(ValueError, match="population"):
+        largest_lyapunov([0.1, 0.2], 10, rng=0)
+    empty = Population(0, 0, np.empty(0), np.empty(0), np.empty(0, dtype=np.int64), 1.0)
+    with pytest.raises(ValueError, match="no traders"):
+        largest_lyapunov(empty, 10, rng=0)
+    with pytest.raises(ValueError, match="transient"):
+        largest_lyapunov(pop, 10, rng=0, transient=-1)
+    with pytest.raises(ValueError, match="batches"):
+        largest_lyapunov(pop, 10, rng=0, batches=0)
+    with pytest.raises(ValueError, match="batches"):
+        largest_lyapunov(pop, 10, rng=0, batches=11)
+    with pytest.raises(ValueError, match="renormalize_every"):
+        largest_lyapunov(pop, 10, rng=0, renormalize_every=0)
+    with pytest.raises(ValueError, match="rng"):
+        largest_lyapunov(pop, 10, rng=1.5)
+    huge = build_population(2, 0, capital=1e300)
+    with pytest.raises(ValueError, match="total normalised capital"):
+        largest_lyapunov(huge, 10, rng=0)
+
+
+def test_spectrum_bad_input_raises_value_error():
+    pop = build_population(**REFERENCE_POPULATIONS["mixed"])  # dimension 5
+    with pytest.raises(ValueError, match="k"):
+        lyapunov_spectrum(pop, 10, rng=0, k=0)
+    with pytest.raises(ValueError, match="k"):
+        lyapunov_spectrum(pop, 10, rng=0, k=6)
+    with pytest.raises(ValueError, match="reorthonormalize_every"):
+        lyapunov_spectrum(pop, 10, rng=0, reorthonormalize_every=0)
+    with pytest.raises(ValueError, match="steps"):
+        lyapunov_spectrum(pop, -5, rng=0)
+    wide = build_population(1, 1, capital=0.1, lag=MAX_FULL_SPECTRUM_DIM + 5)
+    with pytest.raises(ValueError, match="full spectrum"):
+        lyapunov_spectrum(wide, 10, rng=0)
+    with pytest.warns(RuntimeWarning, match="cost"):
+        res = lyapunov_spectrum(wide, 10, rng=0, k=MAX_FULL_SPECTRUM_DIM + 1)
+    assert res.exponents.shape == (MAX_FULL_SPECTRUM_DIM + 1,)
+
+
+def test_critical_point_bad_input_raises_value_error():
+    vi = dict(n_value=22, n_trend=0, activity=[1.0, 1.0] + [0.3] * 20, lag=1)
+    with pytest.raises(ValueError, match=r"negative\).*negative\)"):
+        critical_capital(**vi, steps=2000, rng=0, bracket=(0.001, 0.01))
+    with pytest.raises(ValueError, match=r"positive\).*positive\)"):
+        critical_capital(**vi, steps=2000, rng=0, bracket=(1.0, 2.0))
+    with pytest.raises(ValueError, match="bracket"):
+        critical_capital(**vi, steps=2000, rng=0, bracket=(0.5, 0.1))
+    with pytest.raises(ValueError, match="bracket"):
+        critical_capital(**vi, steps=2000, rng=0, bracket="ab")
+    with pytest.raises(ValueError, match="xtol"):
+        critical_capital(**vi, steps=2000, rng=0, xtol=0.0)
+    with pytest.raises(ValueError, match="slope_step"):
+        critical_capital(**vi, steps=2000, rng=0, slope_step=1.5)
+    with pytest.raises(ValueError, match="steps"):
+        critical_capital(**vi, steps=0, rng=0)
+    with pytest.raises(ValueError, match="activity 0"):
+        critical_capital(3, 0, 0.0, 1, steps=100, rng=0)
+    # K_n = 0 with positive probability: lambda_1 = -inf for every capital, no root.
+    with pytest.raises(ValueError, match="no sign change"):
+        critical_capital(3, 0, 0.5, 1, steps=1000, rng=0)
+    with pytest.raises(ValueError, match="bracket"):
+        critical_activity(4, 4, 0.2, 1, steps=1000, rng=0, bracket=(0.5, 1.5))
+    # Stable even with everyone active: no critical activity in (0, 1].
+    with pytest.raises(ValueError, match="p = 1"):
+        critical_activity(2, 2, 0.05, 1, steps=1000, rng=0)
