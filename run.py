@@ -118,7 +118,7 @@ def cmd_scenario(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from benchmarks import run_all
+    from scenarios.bench import run_all
 
     if args.repeats < 1:
         raise ValueError(f"repeats: expected an integer >= 1, got {args.repeats}")

@@ -1,6 +1,6 @@
 """Engine benchmark: plain Mesa model vs the agent engine vs the compiled engine.
 
-Each measurement runs in its own fresh Python process (``python -m benchmarks.bench_engine
+Each measurement runs in its own fresh Python process (``python -m scenarios.bench.engine
 --child ...``), so that peak memory (``ru_maxrss``) belongs to that configuration alone and the
 compiled engine's start-up shows what a new process pays: the first child compiles into an
 empty numba cache (compile time), later children load it (cache reuse).
@@ -61,7 +61,7 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
     t0 = time.perf_counter()
     c = capital_for(n_traders)
     if impl == "plain_mesa":
-        from benchmarks.plain_mesa import make
+        from scenarios.bench.plain_mesa import make
 
         model = make(n_traders, c, ACTIVITY, seed=1)
         build = time.perf_counter() - t0
@@ -116,7 +116,7 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
 def _spawn(impl, n_traders, steps, repeats, cache_dir) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    cmd = [sys.executable, "-m", "benchmarks.bench_engine", "--child", impl, str(n_traders),
+    cmd = [sys.executable, "-m", "scenarios.bench.engine", "--child", impl, str(n_traders),
            str(steps), str(repeats)]
     done = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:

@@ -18,7 +18,7 @@ default sizes. The machine may be shared: the minimum is the better guide to wha
 do, the median to what a user will see. A function that cannot be imported is skipped with a
 warning.
 
-Run ``python -m benchmarks.bench_analysis`` (or ``python run.py bench``).
+Run ``python -m scenarios.bench.analysis`` (or ``python run.py bench``).
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ def print_table(rows: list[dict], file=None) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_analysis",
+    parser = argparse.ArgumentParser(prog="python -m scenarios.bench.analysis",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=10**7, help="number of returns (default 1e7)")
     parser.add_argument("--repeats", type=int, default=3, help="timed calls per function")

@@ -5,7 +5,8 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3) -> dic
     """Run the engine and analysis benchmarks side by side and print one table each."""
     import json
 
-    from . import bench_analysis, bench_engine
+    from . import analysis as bench_analysis
+    from . import engine as bench_engine
 
     out = {"engine": bench_engine.run(quick=quick, repeats=repeats, echo=not as_json)}
     rows = bench_analysis.run(n=10**6 if quick else 10**7, repeats=repeats)
