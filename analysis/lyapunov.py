@@ -65,17 +65,19 @@ def _fmt(x, digits=4):
     return f"{x:.{digits}g}" if math.isfinite(x) else str(x)
 
 
-def batch_plan(steps, batches, transient, dim, name="batches"):
+def batch_plan(steps, batches, transient, dim, name="batches", max_batches=None):
     """Validated ``(steps, batches, transient, ends)`` of a batch-means estimate.
 
     ``ends`` are the measured-step counts closing each of ``batches`` equal batches (up to
     one step; the first ones get the remainder). Defaults: ``min(100, steps)`` batches and a
-    transient of ``max(10 * dim, steps // 100)``.
+    transient of ``max(10 * dim, steps // 100)``. ``max_batches`` bounds ``batches`` (memory
+    is O(batches)); None: only by ``steps``.
     """
     steps = check_integer("steps", steps, 1)
     if batches is None:
         batches = min(DEFAULT_BATCHES, steps)
-    batches = check_integer(name, batches, 1, steps)
+    hi = steps if max_batches is None else min(steps, max_batches)
+    batches = check_integer(name, batches, 1, hi)
     if transient is None:
         transient = max(10 * dim, steps // 100)
     transient = check_integer("transient", transient, 0)

@@ -91,11 +91,28 @@ __all__ = [
     "critical_capital",
     "critical_activity",
     "MAX_FULL_SPECTRUM_DIM",
+    "MAX_STEPS",
+    "MAX_CHECKPOINTS",
+    "MAX_TANGENT_ENTRIES",
 ]
 
 #: :func:`lyapunov_spectrum` computes the full spectrum (``k=None``) up to this dimension;
 #: beyond it ``k`` must be given (the cost per step grows as ``dim * k**2``).
 MAX_FULL_SPECTRUM_DIM = 32
+#: Most steps (measured, and separately transient) of one call. The cost is about one update
+#: per step and per active trader, at roughly 1e8 updates per second on one core, so even a
+#: single always-active trader needs hours at this bound; beyond it a call is a typo (or a job
+#: to split into independent seeds), not a computation to start.
+MAX_STEPS = 10**12
+#: Most points of the running estimate of :func:`largest_lyapunov` (``steps /
+#: renormalize_every`` of them, 16 bytes each, so 160 MB at the bound). The default
+#: ``renormalize_every`` grows with ``steps`` to stay below it.
+MAX_CHECKPOINTS = 10**7
+#: Most entries ``dim * k`` of the tangent vectors of :func:`lyapunov_spectrum` (8 bytes each,
+#: 160 MB at the bound; each QR step costs ``dim * k**2``).
+MAX_TANGENT_ENTRIES = 2 * 10**7
+#: Rough speed of the kernels, used only to state the cost in error messages.
+_UPDATES_PER_SECOND = 1e8
 #: Halvings by 4 of the lower end of the default activity bracket before giving up.
 _MAX_EXPANSIONS = 30
 
@@ -121,6 +138,26 @@ def _population(obj) -> Population:
             f"finite and at most {MAX_TOTAL_ALPHA:g}"
         )
     return pop
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("days", 86400.0), ("hours", 3600.0), ("minutes", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.3g} seconds"
+
+
+def _check_cost(pop: Population, steps: int, transient: int | None, flops_per_step: float = 0.0):
+    """Refuse ``steps`` or ``transient`` above :data:`MAX_STEPS`, stating the time they need."""
+    per_step = 1.0 + float(np.sum(pop.activity)) + flops_per_step
+    for name, value in (("steps", steps), ("transient", transient)):
+        if value is not None and isinstance(value, numbers.Integral) and value > MAX_STEPS:
+            seconds = float(value) * per_step / _UPDATES_PER_SECOND
+            raise ValueError(
+                f"{name}: {value} steps would take about {_duration(seconds)} (~{per_step:.3g} "
+                f"updates per step at ~{_UPDATES_PER_SECOND:.0e} per second); at most "
+                f"{MAX_STEPS:.0e} steps per call (MAX_STEPS): run independent seeds instead"
+            )
 
 
 def _generator(rng):
@@ -160,7 +197,8 @@ def largest_lyapunov(
     population : Population or object with a ``.population``
         The traders (e.g. a :class:`market.FarmerModel`).
     steps : int
-        Measured steps (>= 1), after the transient.
+        Measured steps, ``1 <= steps <= MAX_STEPS``, after the transient. The cost is
+        O(steps * active traders) time and O(steps / renormalize_every + theta_max) memory.
     rng : int, numpy.random.Generator or None
         Seed or generator for the initial vector and the activations; a Generator's state
         advances in place. None draws a fresh seed, reported as :attr:`LyapunovResult.seed`.
@@ -168,7 +206,8 @@ def largest_lyapunov(
         Steps iterated first and discarded; default ``max(10 * dim, steps // 100)``.
     renormalize_every : int, optional
         Period of the bookkeeping renormalisations, which are the points of the running
-        estimate; default ``max(100, dim)``. Overflow and underflow are prevented independently
+        estimate; default ``max(100, dim, ceil(steps / MAX_CHECKPOINTS))``, so that memory stays
+        O(:data:`MAX_CHECKPOINTS` + dim) whatever ``steps``. Overflow and underflow are prevented independently
         of it: the vector is renormalised whenever its new component exceeds 1e100, or when the
         whole window has fallen below 1e-100.
     batches : int, optional
@@ -182,9 +221,10 @@ def largest_lyapunov(
     Raises
     ------
     ValueError
-        For a non-population argument, an empty population, ``steps < 1``, a bad
-        ``transient``, ``renormalize_every`` or ``batches``, or an ``rng`` that is neither an
-        int seed nor a Generator.
+        For a non-population argument, an empty population, ``steps`` outside
+        ``[1, MAX_STEPS]`` (the message estimates the time), a bad ``transient``,
+        ``renormalize_every`` (or one keeping more than :data:`MAX_CHECKPOINTS` points) or
+        ``batches``, or an ``rng`` that is neither an int seed nor a Generator.
 
     Notes
     -----
@@ -194,9 +234,20 @@ def largest_lyapunov(
     """
     pop = _population(population)
     dim = pop.max_lag + 1
-    steps, batches, transient, ends = batch_plan(steps, batches, transient, dim)
-    every = max(100, dim) if renormalize_every is None else renormalize_every
-    every = check_integer("renormalize_every", every, 1)
+    _check_cost(pop, steps, transient)
+    steps, batches, transient, ends = batch_plan(steps, batches, transient, dim,
+                                                 max_batches=MAX_CHECKPOINTS)
+    if renormalize_every is None:
+        every = max(100, dim, -(-steps // MAX_CHECKPOINTS))
+    else:
+        every = check_integer("renormalize_every", renormalize_every, 1)
+        if steps // every > MAX_CHECKPOINTS:
+            raise ValueError(
+                f"renormalize_every: {every} with steps = {steps} keeps {steps // every} points "
+                f"of the running estimate ({16 * (steps // every) / 1e9:.3g} GB); at most "
+                f"{MAX_CHECKPOINTS} (MAX_CHECKPOINTS): use renormalize_every >= "
+                f"{-(-steps // MAX_CHECKPOINTS)} or leave it to the default"
+            )
     rng, seed = _generator(rng)
 
     checkpoints = np.union1d(np.arange(every, steps + 1, every, dtype=np.int64), ends)
@@ -245,8 +296,8 @@ def lyapunov_spectrum(
         Seed or generator for the initial vectors and the activations (None: a fresh seed,
         reported in the result).
     k : int, optional
-        Number of exponents, ``1 <= k <= dim``. Default: all ``dim`` of them, allowed only up
-        to :data:`MAX_FULL_SPECTRUM_DIM`; a ``k`` above it is computed with a warning (the
+        Number of exponents, ``1 <= k <= dim`` and ``dim * k <= MAX_TANGENT_ENTRIES``.
+        Default: all ``dim`` of them, allowed only up to :data:`MAX_FULL_SPECTRUM_DIM`; a ``k`` above it is computed with a warning (the
         cost per step grows as ``dim * k**2``).
     transient : int, optional
         Default ``max(10 * dim, steps // 100)``.
@@ -277,6 +328,14 @@ def lyapunov_spectrum(
             )
         k = dim
     k = check_integer("k", k, 1, dim)
+    if dim * k > MAX_TANGENT_ENTRIES:
+        raise ValueError(
+            f"k: {k} tangent vectors of dimension {dim} hold {dim * k} numbers "
+            f"({8 * dim * k / 1e9:.3g} GB) and cost ~{float(dim) * k * k:.3g} flops per QR "
+            f"step; at most dim * k = {MAX_TANGENT_ENTRIES} (MAX_TANGENT_ENTRIES): lower k"
+        )
+    _check_cost(pop, steps, transient, float(dim) * k * k / max(1, reorthonormalize_every)
+                if isinstance(reorthonormalize_every, numbers.Integral) else 0.0)
     if k > MAX_FULL_SPECTRUM_DIM:
         warnings.warn(
             f"lyapunov_spectrum: k = {k} exponents of dimension {dim} cost ~{dim * k * k} flops "
@@ -284,7 +343,8 @@ def lyapunov_spectrum(
             RuntimeWarning,
             stacklevel=2,
         )
-    steps, batches, transient, ends = batch_plan(steps, batches, transient, dim)
+    steps, batches, transient, ends = batch_plan(steps, batches, transient, dim,
+                                                 max_batches=MAX_CHECKPOINTS)
     every = check_integer("reorthonormalize_every", reorthonormalize_every, 1)
     rng, seed = _generator(rng)
 
@@ -394,6 +454,7 @@ def critical_capital(
     _population(base)
     slope_step = check_slope_step(slope_step)
     check_integer("steps", steps, 1)
+    _check_cost(base, steps, transient)
     n = base.n
 
     def make(c):
@@ -447,6 +508,7 @@ def critical_activity(
     _population(base)
     slope_step = check_slope_step(slope_step)
     check_integer("steps", steps, 1)
+    _check_cost(replace(base, activity=np.ones(base.n)), steps, transient)
     n = base.n
 
     def make(p):

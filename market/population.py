@@ -26,7 +26,20 @@ import numpy as np
 from agents.market_maker import check_liquidity
 from analysis.common import as_generator
 
-__all__ = ["Population", "build_population", "as_generator", "KIND_KEYS"]
+__all__ = ["Population", "build_population", "as_generator", "KIND_KEYS", "MAX_LAG",
+           "MAX_TRADERS"]
+
+#: Largest trend-follower lag ``theta_i`` accepted. Memory and set-up time grow with the largest
+#: lag, not with the number of traders: the model keeps ``theta_max + 1`` past returns, the
+#: Lyapunov computations iterate a window of dimension ``theta_max + 1`` after a default
+#: transient of ``10 * (theta_max + 1)`` steps. At ``10**6`` that is 8 MB of history and a
+#: transient of ``10**7`` steps (seconds); ``10**9`` would need 8 GB and ``10**10`` steps. The
+#: paper's lags are at most 100, so the bound sits four orders of magnitude above any use.
+MAX_LAG = 10**6
+#: Largest number of traders (value investors plus trend followers) accepted. Each trader costs
+#: three float64/int64 parameters here and one agent object in the model (a few hundred bytes),
+#: so ``10**7`` traders already take gigabytes; the paper's largest market has ``10**4``.
+MAX_TRADERS = 10**7
 
 #: Keys accepted in a per-kind mapping, e.g. ``capital={"value": 0.1, "trend": 0.05}``.
 KIND_KEYS = {
@@ -121,27 +134,76 @@ class Population:
 
 
 def _count(name, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         raise ValueError(f"{name}: expected a non-negative integer count, got {value!r}")
-    if value < 0:
-        raise ValueError(f"{name}: expected a non-negative integer count, got {value!r}")
+    if not 0 <= value <= MAX_TRADERS:
+        raise ValueError(
+            f"{name}: expected an integer count in [0, {MAX_TRADERS}] (MAX_TRADERS), "
+            f"got {value!r}"
+        )
     return int(value)
 
 
+def _is_bool(value) -> bool:
+    return isinstance(value, (bool, np.bool_))
+
+
 def _is_scalar(value) -> bool:
-    return isinstance(value, numbers.Real) or (isinstance(value, np.ndarray) and value.ndim == 0)
+    """A real number (bools included, to be refused by the caller) or a 0-d array."""
+    return (isinstance(value, (numbers.Real, np.bool_))
+            or (isinstance(value, np.ndarray) and value.ndim == 0))
+
+
+def _real_scalar(name, value, allowed) -> float:
+    """``value`` as a float: a real, non-boolean number (a 0-d array of one) or a ValueError."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise ValueError(f"{name}: expected {allowed}, got {value!r}")
+        value = value[()]
+    if _is_bool(value) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name}: expected {allowed}, got {value!r}")
+    try:
+        return float(value)
+    except OverflowError:  # an int beyond float64: name it rather than let Python's error out
+        raise ValueError(f"{name}: expected {allowed}, got {value!r} (too large)") from None
+
+
+def _real_entries(name, value, allowed) -> np.ndarray:
+    """A 1-D sequence or array of real, non-boolean numbers as float64, or a ValueError.
+
+    Refused rather than converted: booleans (``[True] * n`` is not a list of capitals),
+    complex numbers (the imaginary part would be lost) and strings (``"0.1"`` is not a number).
+    """
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "iuf":
+            return np.array(value, dtype=float)
+        if value.dtype.kind != "O":
+            raise ValueError(
+                f"{name}: expected {allowed}, got an array of dtype {value.dtype} ({value!r})"
+            )
+        value = value.tolist()
+    entries = list(value)
+    for i, v in enumerate(entries):
+        if _is_bool(v) or not isinstance(v, numbers.Real):
+            raise ValueError(f"{name}: expected {allowed}, got {v!r} at index {i}")
+    try:
+        return np.array(entries, dtype=float)
+    except OverflowError:
+        raise ValueError(f"{name}: expected {allowed}; an entry is too large for float64") from None
 
 
 def _float_array(name, value, n, allowed) -> np.ndarray:
     """Expand a scalar or a length-``n`` sequence into a float array (no checks of range)."""
-    if _is_scalar(value) and not isinstance(value, bool):
-        return np.full(n, float(value))
+    if _is_scalar(value):
+        return np.full(n, _real_scalar(name, value, allowed))
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
         raise ValueError(f"{name}: expected {allowed}, got {value!r}")
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected {allowed}, got {value!r}") from None
+    if isinstance(value, np.ndarray) and value.ndim != 1:
+        raise ValueError(
+            f"{name}: a per-agent sequence must have one entry per trader ({n}), "
+            f"got shape {value.shape}"
+        )
+    arr = _real_entries(name, value, allowed)
     if arr.ndim != 1 or arr.shape[0] != n:
         raise ValueError(
             f"{name}: a per-agent sequence must have one entry per trader ({n}), "
@@ -193,41 +255,71 @@ def _check_range(name, arr, lo, hi, what):
         raise ValueError(f"{name}: expected {what}, got {float(arr[i])!r} (trader index {i})")
 
 
+def _lag_value(v, where="") -> int:
+    """One lag as an exact Python int in ``[1, MAX_LAG]``, or a ValueError quoting ``v``.
+
+    Only integers are lags: a float is refused even when integral-valued (``2.0``), because
+    converting floats silently is how ``1e19`` and ``2**53 + 1`` used to turn into lags nobody
+    gave; booleans are refused as not being numbers of steps.
+    """
+    if isinstance(v, np.ndarray) and v.ndim == 0:
+        v = v[()]
+    if _is_bool(v) or not isinstance(v, numbers.Integral):
+        raise ValueError(
+            f"lag: expected an integer number of steps in [1, {MAX_LAG}], got {v!r} "
+            f"({type(v).__name__}){where}"
+        )
+    if not 1 <= v <= MAX_LAG:
+        raise ValueError(
+            f"lag: expected an integer in [1, {MAX_LAG}] (MAX_LAG: memory grows with the "
+            f"largest lag), got {int(v)}{where}"
+        )
+    return int(v)
+
+
 def _lags(value, n_trend, rng) -> np.ndarray:
     allowed = (
-        "an integer >= 1, a per-trend-follower sequence of integers, "
+        f"an integer in [1, {MAX_LAG}], a per-trend-follower sequence of integers, "
         "or a (min, max) tuple drawn uniformly on the integers"
     )
     if isinstance(value, tuple) and len(value) == 2:
         lo, hi = value
         for v in (lo, hi):
-            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
-                raise ValueError(f"lag: range bounds must be integers >= 1, got {value!r}")
+            if _is_bool(v) or not isinstance(v, numbers.Integral) or not 1 <= v <= MAX_LAG:
+                raise ValueError(
+                    f"lag: range bounds must be integers in [1, {MAX_LAG}] (MAX_LAG), "
+                    f"got {value!r}"
+                )
         if lo > hi:
             raise ValueError(f"lag: range (min, max) needs min <= max, got {value!r}")
         if n_trend == 0:
             return np.empty(0, dtype=np.int64)
         return rng.integers(int(lo), int(hi) + 1, size=n_trend, dtype=np.int64)
-    if _is_scalar(value) and not isinstance(value, bool):
+    if _is_scalar(value):
         # Checked as one value, so that a bad lag fails even without trend followers.
-        arr = np.full(max(n_trend, 1), value, dtype=float)
-    elif isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, (str, bytes)):
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"lag: expected {allowed}, got {value!r}") from None
-        if arr.ndim != 1 or arr.shape[0] != n_trend:
+        return np.full(n_trend, _lag_value(value), dtype=np.int64)
+    if isinstance(value, np.ndarray):
+        if value.ndim != 1:
             raise ValueError(
                 f"lag: a per-agent sequence must have one entry per trend follower "
-                f"({n_trend}), got shape {arr.shape}"
+                f"({n_trend}), got shape {value.shape}"
             )
-    else:
+        if value.dtype.kind not in "iuO":
+            raise ValueError(
+                f"lag: expected integers, got an array of dtype {value.dtype}; lags are whole "
+                "numbers of steps (give an integer array)"
+            )
+        value = value.tolist()  # exact Python ints, even for uint64
+    elif not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
         raise ValueError(f"lag: expected {allowed}, got {value!r}")
-    bad = ~np.isfinite(arr) | (arr < 1) | (arr != np.round(arr))
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"lag: expected integers >= 1, got {float(arr[i])!r} (trend follower {i})")
-    return arr[:n_trend].astype(np.int64)
+    entries = list(value)
+    if len(entries) != n_trend:
+        raise ValueError(
+            f"lag: a per-agent sequence must have one entry per trend follower "
+            f"({n_trend}), got {len(entries)} entries"
+        )
+    return np.array([_lag_value(v, f" (trend follower {i})") for i, v in enumerate(entries)],
+                    dtype=np.int64)
 
 
 def build_population(
@@ -245,17 +337,20 @@ def build_population(
     Parameters
     ----------
     value_investors, trend_followers : int
-        Counts (>= 0, not both 0).
+        Counts (>= 0, not both 0, together at most :data:`MAX_TRADERS`).
     capital : float, sequence or mapping
         ``c_i >= 0``: one value for everyone, one per trader (value investors first), or a
         mapping ``{"value": ..., "trend": ...}`` whose entries are a scalar or one value per
-        trader of that kind.
+        trader of that kind. Real numbers only: booleans, complex numbers and strings are
+        refused, alone or inside a sequence.
     activity : float, sequence or mapping
         ``p_i`` in ``[0, 1]``, given the same ways as ``capital``.
     lag : int, sequence or tuple
-        Trend-follower lags ``theta_i >= 1``: one integer, one per trend follower, or a
-        ``(min, max)`` tuple drawn uniformly on ``min..max`` (both included) from ``rng``.
-        A tuple of two is always read as a range; give a list for two explicit lags.
+        Trend-follower lags ``1 <= theta_i <= MAX_LAG``: one integer, one per trend follower,
+        or a ``(min, max)`` tuple drawn uniformly on ``min..max`` (both included) from ``rng``.
+        A tuple of two is always read as a range; give a list for two explicit lags. Lags are
+        integers (Python or numpy ints, compared exactly): floats are refused even when
+        integral-valued, ``2.0`` included, and so are booleans, rather than rounded.
     liquidity : float
         ``lambda > 0``.
     rng : int or numpy.random.Generator, optional
@@ -273,6 +368,15 @@ def build_population(
         raise ValueError(
             "value_investors, trend_followers: the market needs at least one trader, got 0 and 0"
         )
+    if n_value + n_trend > MAX_TRADERS:
+        raise ValueError(
+            f"value_investors, trend_followers: at most {MAX_TRADERS} traders (MAX_TRADERS), "
+            f"got {n_value} + {n_trend}"
+        )
+    try:
+        liquidity = check_liquidity(liquidity)
+    except OverflowError:  # an int beyond float64 (math.isfinite cannot convert it)
+        raise ValueError(f"liquidity: expected a finite number > 0, got {liquidity!r}") from None
 
     def floats(what):
         return lambda label, v, n: _float_array(
@@ -292,4 +396,4 @@ def build_population(
     lags = np.zeros(n_value + n_trend, dtype=np.int64)
     lags[n_value:] = _lags(lag, n_trend, None if rng is None else as_generator(rng))
 
-    return Population(n_value, n_trend, cap, act, lags, check_liquidity(liquidity))
+    return Population(n_value, n_trend, cap, act, lags, liquidity)
