@@ -102,6 +102,7 @@ __all__ = [
     "kesten_exponent_heterogeneous",
     "binomial_draws",
     "BINOMIAL_GROUPS",
+    "MAX_K_MAX",
     "predicted_autocorrelation",
     "predicted_variance",
 ]
@@ -109,6 +110,14 @@ __all__ = [
 #: Atoms of the law of alpha_n with log-probability below this are dropped (their total mass is
 #: tracked and the root is checked against it; see :class:`_Law`).
 _LOG_FLOOR = -1500.0
+#: Largest ``k_max`` (integer moments and intervals reported). Each order costs one pass over
+#: the law's atoms (up to ``N + 1`` of them), so the cost is O(k_max * N): at the bound and
+#: ``N = 10**6`` about 1.5 s. Tail exponents of interest are a few units (the paper's is near
+#: 2), and an interval ``I_{k,k+1}`` beyond 100 says only that the tails are very light.
+MAX_K_MAX = 100
+#: Most (order, atom) pairs one call of :func:`binomial_moment` or :func:`activity_moment`
+#: evaluates (``len(k) * N``): about ten seconds at the bound.
+_MAX_MOMENT_TERMS = 10**9
 #: Largest exact support (after merging equal values) before falling back to Monte Carlo.
 _MAX_ATOMS = 1_000_000
 #: Largest intermediate outer product formed while convolving one group in.
@@ -166,9 +175,41 @@ def _check_orders(k) -> tuple[np.ndarray, bool]:
 
 
 def _check_k_max(k_max) -> int:
-    if isinstance(k_max, bool) or not isinstance(k_max, numbers.Integral) or k_max < 1:
-        raise ValueError(f"k_max: expected an integer >= 1, got {k_max!r}")
+    if isinstance(k_max, (bool, np.bool_)) or not isinstance(k_max, numbers.Integral) \
+            or not 1 <= k_max <= MAX_K_MAX:
+        raise ValueError(
+            f"k_max: expected an integer in [1, {MAX_K_MAX}] (MAX_K_MAX: the cost grows as "
+            f"k_max * N), got {k_max!r}"
+        )
     return int(k_max)
+
+
+def _check_terms(orders: np.ndarray, n: int):
+    if orders.size * (n + 1) > _MAX_MOMENT_TERMS:
+        raise ValueError(
+            f"k: {orders.size} orders of a law with {n + 1} atoms is "
+            f"{orders.size * (n + 1):.3g} terms; at most {_MAX_MOMENT_TERMS:.0e} per call "
+            f"(split k into smaller arrays)"
+        )
+
+
+def _log1m_exp(log_q: float) -> float:
+    """``log(1 - exp(log_q))`` for ``log_q <= 0``, accurate when ``exp(log_q)`` rounds to 1.
+
+    ``P(alpha_n = 0) = (1 - p)**N`` is 1 in floating point for ``p = 1e-300``; its complement
+    ``-expm1(N log1p(-p))`` is still ``N p`` to full precision.
+    """
+    if log_q == -math.inf:
+        return 0.0
+    if log_q > -math.log(2.0):
+        return math.log(-math.expm1(log_q))
+    return math.log1p(-math.exp(log_q))
+
+
+def _exp(log_values):
+    """``exp`` of log moments: ``inf`` (not a warning) where the moment exceeds float64."""
+    with np.errstate(over="ignore"):
+        return np.exp(log_values)
 
 
 # --------------------------------------------------------------------------------------------
@@ -226,7 +267,13 @@ def binomial_moment(k, n: int, p: float, *, log: bool = False):
     Returns
     -------
     float or ndarray
-        Same shape as ``k``.
+        Same shape as ``k``; ``inf`` where the moment exceeds the float64 range (``log=True``
+        gives its logarithm).
+
+    Raises
+    ------
+    ValueError
+        Bad ``k``, ``n`` or ``p`` (named), or more than 1e9 terms ``len(k) * (N + 1)``.
 
     Notes
     -----
@@ -237,8 +284,9 @@ def binomial_moment(k, n: int, p: float, *, log: bool = False):
     """
     orders, scalar = _check_orders(k)
     n, p = _check_n(n), _check_p(p)
+    _check_terms(orders, n)
     out = _log_binomial_moment(orders, n, p)
-    return _shape(out if log else np.exp(out), scalar)
+    return _shape(out if log else _exp(out), scalar)
 
 
 def activity_moment(k, n: int, p: float, alpha: float, *, log: bool = False):
@@ -261,11 +309,12 @@ def activity_moment(k, n: int, p: float, alpha: float, *, log: bool = False):
     """
     orders, scalar = _check_orders(k)
     n, p, alpha = _check_n(n), _check_p(p), _check_alpha(alpha)
+    _check_terms(orders, n)
     if alpha == 0.0:
         out = np.full(orders.size, -np.inf)
     else:
         out = orders * math.log(alpha) + _log_binomial_moment(orders, n, p)
-    return _shape(out if log else np.exp(out), scalar)
+    return _shape(out if log else _exp(out), scalar)
 
 
 # --------------------------------------------------------------------------------------------
@@ -421,7 +470,7 @@ class _Law:
         log_p = np.asarray(log_p, dtype=float)
         prob_zero = math.exp(log_prob_zero) if log_prob_zero > -np.inf else 0.0
         if log_p.size:
-            log_p = log_p + (math.log1p(-prob_zero) - logsumexp(log_p))
+            log_p = log_p + (_log1m_exp(log_prob_zero) - logsumexp(log_p))
         return cls(log_v, log_p, prob_zero, can_be_zero, v_max, log_dropped)
 
     def log_moment(self, s) -> np.ndarray:
@@ -632,7 +681,7 @@ def _exact_result(law: _Law, k_max: int, n_traders: int, description: str,
         interval = _interval_from_log_moments(log_m_next, law.can_be_zero)
     s = _grid(mu)
     return KestenResult(
-        mu=mu, stderr=0.0, method="exact", orders=orders, moments=np.exp(log_m),
+        mu=mu, stderr=0.0, method="exact", orders=orders, moments=_exp(log_m),
         moments_stderr=np.zeros(k_max), interval=interval, s=s, log_moment=law.log_moment(s),
         log_moment_stderr=np.zeros(s.size), prob_zero=law.prob_zero, max_value=law.v_max,
         mean_log=law.mean_log(), n_traders=n_traders, n_samples=0, description=description,
@@ -701,6 +750,10 @@ def kesten_exponent(n: int, p: float, alpha: float, *, k_max: int = 10) -> Keste
         below 1" when :math:`\alpha N \le 1` (including ``alpha = 0`` and ``p = 0``).
     """
     n, p, alpha, k_max = _check_n(n), _check_p(p), _check_alpha(alpha), _check_k_max(k_max)
+    if not math.isfinite(alpha * n):
+        raise ValueError(
+            f"alpha: the largest alpha_n = alpha * N = {alpha:g} * {n} exceeds the float64 range"
+        )
     description = f"alpha_n = alpha K, K ~ Binomial(N = {n}, p = {p:g}), alpha = {alpha:g}"
     interval = interval_of(alpha, n, p, k_max=k_max)
     return _solve_exact(lambda floor: _binomial_law(n, p, alpha, floor), k_max, n, description,
@@ -742,6 +795,13 @@ def _heterogeneous_inputs(alpha, activity):
         raise ValueError(
             f"activity: expected probabilities in [0, 1], got {q[i]!r} (investor {i})"
         )
+    try:
+        math.fsum(a)
+    except OverflowError:
+        raise ValueError(
+            "alpha: the largest alpha_n = sum_i alpha_i exceeds the float64 range; "
+            "rescale alpha"
+        ) from None
     return a, q
 
 
@@ -860,8 +920,10 @@ def _mc_result(rng, a, q, ga, gp, gn, n_samples: int, k_max: int, description: s
         """log of the sample mean of a^s, and the standard error of that mean."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
         lm = emp.log_moment(s)
-        var = np.maximum(np.exp(emp.log_moment(2 * s)) - np.exp(2 * lm), 0.0)
-        return lm, np.sqrt(var / n_samples)
+        # Var(a^s) = E[a^s]^2 (E[a^2s] / E[a^s]^2 - 1), in logs: no inf - inf when the
+        # moments exceed float64 (huge alpha), where the error is then inf as well.
+        rel = np.maximum(np.expm1(np.minimum(emp.log_moment(2 * s) - 2 * lm, 700.0)), 0.0)
+        return lm, _exp(lm) * np.sqrt(rel / n_samples)
 
     mu = _find_root(emp.f, "the Monte Carlo estimate of log E[alpha_n^s] (increase n_samples)")
     _, se = moment_and_se(mu)
@@ -874,9 +936,10 @@ def _mc_result(rng, a, q, ga, gp, gn, n_samples: int, k_max: int, description: s
     s = _grid(mu)
     lms, ses = moment_and_se(s)
     return KestenResult(
-        mu=mu, stderr=stderr, method="monte_carlo", orders=orders, moments=np.exp(lmk),
+        mu=mu, stderr=stderr, method="monte_carlo", orders=orders, moments=_exp(lmk),
         moments_stderr=sek, interval=_interval_from_log_moments(lmk1, can_be_zero),
-        s=s, log_moment=lms, log_moment_stderr=ses / np.exp(lms), prob_zero=prob_zero,
+        s=s, log_moment=lms, log_moment_stderr=np.sqrt(np.maximum(np.expm1(np.minimum(
+            emp.log_moment(2 * s) - 2 * lms, 700.0)), 0.0) / n_samples), prob_zero=prob_zero,
         max_value=v_max, mean_log=-math.inf if can_be_zero else mean_log_pos,
         n_traders=a.size, n_samples=n_samples, description=description,
     )
