@@ -12,6 +12,7 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3) -> dic
     rows = bench_analysis.run(n=10**6 if quick else 10**7, repeats=repeats)
     out["analysis"] = rows
     if not as_json:
+        print()
         bench_analysis.print_table(rows)
     if as_json:
         print(json.dumps(out, indent=2))

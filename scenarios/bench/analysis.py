@@ -29,8 +29,6 @@ import statistics
 import sys
 import time
 
-import numpy as np
-
 #: Target wall time of one call (median), at the default sizes.
 TARGETS = {
     "alternative_hill": 5.0,
@@ -86,9 +84,13 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
         ``first_seconds`` (the warm-up call), ``target_seconds``, ``meets_target`` (median
         within target).
     """
-    from analysis.correlations import autocorrelation, cumulative_variance, log_spaced_taus
-    from market.lyapunov import largest_lyapunov
+    from analysis.correlations import (
+        autocorrelation,
+        cumulative_variance,
+        log_spaced_taus,
+    )
     from analysis.tails import alternative_hill
+    from market.lyapunov import largest_lyapunov
     from market.population import as_generator, build_population
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 10 * ACF_LAGS:

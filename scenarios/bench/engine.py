@@ -1,9 +1,14 @@
 """Engine benchmark: plain Mesa model vs the agent engine vs the compiled engine.
 
-Each measurement runs in its own fresh Python process (``python -m scenarios.bench.engine
---child ...``), so that peak memory (``ru_maxrss``) belongs to that configuration alone and the
-compiled engine's start-up shows what a new process pays: the first child compiles into an
-empty numba cache (compile time), later children load it (cache reuse).
+Each measurement runs in its own fresh Python process (the ``--child`` mode of this module),
+so that peak memory (``ru_maxrss``) belongs to that configuration alone and the compiled
+engine's start-up shows what a new process pays: the first child compiles into an empty numba
+cache (compile time), later children load it (cache reuse). A child imports the very copy of
+the package the parent runs (a checkout or an installed ``site-packages``), from any working
+directory.
+
+The plain Mesa model (:mod:`scenarios.bench.plain_mesa`) is the market as a Mesa user would
+write it: one agent per trader, ``agents.do("step")``, activity from ``model.random``.
 
 Populations: half value investors, half trend followers with lags uniform on 1..100, activity
 p = 0.01, lambda = 1, sigma_eta = 0.1: the paper's critical population, c = 0.08 at N = 10^4.
@@ -37,13 +42,13 @@ ACTIVITY = 0.01
 
 # (implementation, traders, steps per timed repeat)
 FULL = [
-    ("plain_mesa", 1_000, 300), ("plain_mesa", 10_000, 40), ("plain_mesa", 100_000, 4),
+    ("plain_mesa", 1_000, 1_000), ("plain_mesa", 10_000, 100), ("plain_mesa", 100_000, 10),
     ("agents", 1_000, 20_000), ("agents", 10_000, 3_000), ("agents", 100_000, 300),
     ("compiled", 1_000, 2_000_000), ("compiled", 10_000, 1_000_000),
     ("compiled", 100_000, 100_000), ("compiled", 1_000_000, 10_000),
 ]
 QUICK = [
-    ("plain_mesa", 1_000, 30), ("plain_mesa", 10_000, 4),
+    ("plain_mesa", 1_000, 100), ("plain_mesa", 10_000, 10),
     ("agents", 1_000, 1_000), ("agents", 10_000, 200),
     ("compiled", 1_000, 100_000), ("compiled", 10_000, 50_000),
 ]
@@ -69,7 +74,6 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
         def advance(k):
             for _ in range(k):
                 model.step()
-        first = 0.0
     else:
         from market import FarmerModel, MarketDivergence
 
@@ -92,9 +96,9 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
                     restarts.append(model.steps)
                     model = new(1 + len(restarts))
 
-        t1 = time.perf_counter()
-        advance(1)  # the compiled engine compiles or loads its cache here
-        first = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    advance(1)  # the compiled engine compiles or loads its cache here
+    first = time.perf_counter() - t1
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -113,15 +117,29 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
     }
 
 
+#: Where the ``scenarios`` package (and ``market``, installed beside it) was imported from.
+_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+#: The child's program: import this module from ``_ROOT`` first, whatever the working
+#: directory, so the child times the same code as the parent (checkout or installed).
+_CHILD = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
+          "from scenarios.bench.engine import main; main(sys.argv[1:])")
+
+
 def _spawn(impl, n_traders, steps, repeats, cache_dir) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    cmd = [sys.executable, "-m", "scenarios.bench.engine", "--child", impl, str(n_traders),
-           str(steps), str(repeats)]
-    done = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, check=False)
+    cmd = [sys.executable, "-c", _CHILD, _ROOT, "--child", impl, str(n_traders), str(steps),
+           str(repeats)]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"benchmark child {impl} N={n_traders} failed:\n{done.stderr}")
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _progress(text: str) -> None:
+    """Show what is being timed on a terminal's stderr, overwritten by the next line."""
+    if sys.stderr.isatty():
+        print(f"\r\033[K{text}", end="", file=sys.stderr, flush=True)
 
 
 def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
@@ -130,13 +148,16 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
     rows = []
     with tempfile.TemporaryDirectory(prefix="farmer-numba-cache-") as cache:
         # A cold process compiles into the empty cache; the next one reuses it.
+        if echo:
+            _progress("bench: compiled engine start-up")
         cold = _spawn("compiled", 1_000, 10, 1, cache)
         warm = _spawn("compiled", 1_000, 10, 1, cache)
         for impl, n, steps in plan:
-            row = _spawn(impl, n, steps, repeats, cache)
-            rows.append(row)
             if echo:
-                print(f"  {impl:<10} N={n:>9,}  {row['us_per_step']:>12.3f} us/step", flush=True)
+                _progress(f"bench: {impl} N={n:,} ({repeats} x {steps:,} steps)")
+            rows.append(_spawn(impl, n, steps, repeats, cache))
+        if echo:
+            _progress("")
     by = {(r["impl"], r["traders"]): r for r in rows}
     ratios = []
     for n in sorted({r["traders"] for r in rows}):
