@@ -102,6 +102,44 @@ def _abs_power(x: np.ndarray, q: float, name: str = "x") -> np.ndarray:
     return y
 
 
+def _scaled_power(x: np.ndarray, q: float | None):
+    """``(y, e)``: ``y = |x / 2**e|^q`` (``x / 2**e`` when ``q`` is None) and the exponent ``e``.
+
+    ``e`` is 0, so that ordinary inputs are computed exactly as they always were, unless the
+    sums of squares of ``y`` could overflow or underflow float64 (``|x|`` near 1e150 or 1e-150
+    for ``q = 1``); then ``x`` is divided by the power of two nearest its largest magnitude.
+    That division is exact, so scale-free statistics (autocorrelations, fitted exponents) come
+    out as for a series of moderate size, and scaled ones are multiplied back by
+    ``2**(q e)`` (squared for second moments) by the caller.
+    """
+    top = float(np.max(np.abs(x)))
+    power = 1.0 if q is None else q
+    e = 0
+    if top > 0:
+        log2 = math.log2(top)
+        if 2 * power * log2 + math.log2(x.size) > 1000 or 2 * power * log2 < -900:
+            e = math.frexp(top)[1]
+    xs = np.ldexp(x, -e) if e else x
+    if q is None:
+        return xs, e
+    return _abs_power(xs, q), e
+
+
+def _rescale(values, e: int, q: float, order: int, what: str):
+    """``values * 2**(order q e)`` (``order`` 1 for means, 2 for second moments), or a
+    ValueError naming ``x`` when that over- or underflows float64."""
+    if e == 0:
+        return values
+    with np.errstate(over="ignore", under="ignore"):
+        out = np.asarray(values, dtype=np.float64) * np.exp(order * q * e * math.log(2.0))
+    if not np.all(np.isfinite(out)) or np.any((out == 0) & (np.asarray(values) != 0)):
+        raise ValueError(
+            f"x: {what} is outside the float64 range for q = {q:g} (|x| of order 2**{e}); "
+            "rescale x"
+        )
+    return out
+
+
 def _require_variation(y: np.ndarray, what: str) -> None:
     if y[0] == y.min() == y.max():
         raise ValueError(f"{what} is constant (every value is {y[0]!r}); its variance is zero")
@@ -347,7 +385,8 @@ def autocorrelation(x, nlags=None, *, absolute: bool = False, q=None) -> AcfResu
     nlags = _integer(nlags, "nlags")
     if not 0 <= nlags < n:
         raise ValueError(f"nlags: expected 0 <= nlags < n = {n}, got {nlags}")
-    y = _abs_power(x, q) if absolute else x
+    # The autocorrelation is scale-free: a huge or tiny series is computed scaled (exactly).
+    y, _ = _scaled_power(x, q if absolute else None)
     _require_variation(y, "|x|^q" if absolute else "x")
     products = _lag_products(y - y.mean(), nlags)
     return AcfResult(
@@ -708,7 +747,7 @@ def generalized_correlation(x, q=1.0, taus=None, *, method: str = "auto"
         raise ValueError(f"method: expected 'auto', 'fft' or 'direct', got {method!r}")
     if method == "auto":
         method = "direct" if taus.size <= _DIRECT_MAX_TAUS else "fft"
-    y = _abs_power(x, q)
+    y, e = _scaled_power(x, q)
     _require_variation(y, "|x|^q")
     mean = float(y.mean())
     z = y - mean
@@ -721,8 +760,12 @@ def generalized_correlation(x, q=1.0, taus=None, *, method: str = "auto"
     head = prefix[n - taus] / pairs
     tail = (prefix[n] - prefix[taus]) / pairs
     c = sums / pairs - head * tail
+    # |x|^q = 2**(q e) y: undo the scaling of _scaled_power.
+    c = _rescale(c, e, q, 2, "C_q(tau)")
+    variance = float(_rescale(float(z @ z) / n, e, q, 2, "the variance of |x|^q"))
+    mean = float(_rescale(mean, e, q, 1, "the mean of |x|^q"))
     return GeneralizedCorrelationResult(
-        tau=taus, c=c, q=q, n=n, mean=mean, variance=float(z @ z) / n, method=method
+        tau=taus, c=c, q=q, n=n, mean=mean, variance=variance, method=method
     )
 
 
@@ -898,7 +941,7 @@ class DeltaQResult(Result):
             if not 1 <= block <= n:
                 raise ValueError(f"block_length: expected 1 <= block_length <= n = {n}, "
                                  f"got {block}")
-        y = _abs_power(self.data, self.q)
+        y, _ = _scaled_power(self.data, self.q)  # beta is scale-free
         circular = np.concatenate((y, y[: block - 1]))
         blocks = np.lib.stride_tricks.sliding_window_view(circular, block)
         n_blocks = -(-n // block)
@@ -980,9 +1023,13 @@ def cumulative_variance(x, q=1.0, taus=None) -> DeltaQResult:
     n = x.size
     q = _exponent(q)
     taus = log_spaced_taus(n) if taus is None else _taus(taus, n)
-    y = _abs_power(x, q)
+    y, e = _scaled_power(x, q)  # a new array: demeaned in place below
     _require_variation(y, "|x|^q")
     mean = float(y.mean())
     delta = _delta_values(y, taus, overwrite=True)
     variance = float(y @ y) / n  # y now holds |x|^q minus its mean
+    # |x|^q = 2**(q e) y: undo the scaling of _scaled_power.
+    delta = _rescale(delta, e, q, 2, "delta_q(tau)")
+    variance = float(_rescale(variance, e, q, 2, "the variance of |x|^q"))
+    mean = float(_rescale(mean, e, q, 1, "the mean of |x|^q"))
     return DeltaQResult(tau=taus, delta=delta, q=q, n=n, mean=mean, variance=variance, data=x)
