@@ -1,5 +1,7 @@
 """Writing results: atomic files, run summaries and the versions that produced them.
 
+JSON goes through :func:`analysis.common.jsonable` (NaN and inf become null).
+
 Every file is written to a temporary file in the target folder and then renamed over the final
 name (``os.replace`` is atomic on POSIX and Windows), so an interrupted run never leaves a
 half-written file under a final name.
@@ -18,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write", "write_text", "write_json", "write_frame", "versions", "to_jsonable",
+from analysis.common import jsonable
+
+__all__ = ["atomic_write", "write_text", "write_json", "write_frame", "versions",
            "return_statistics"]
 
 
@@ -52,28 +56,8 @@ def write_text(path, text: str) -> Path:
     return Path(path)
 
 
-def to_jsonable(obj):
-    """Plain-JSON version of ``obj``: numpy scalars and arrays, NaN/inf as None, paths as str."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [to_jsonable(v) for v in obj.tolist()]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        value = float(obj)
-        return value if math.isfinite(value) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 def write_json(path, data) -> Path:
-    return write_text(path, json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
+    return write_text(path, json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
 def write_frame(path, frame) -> Path:

@@ -1,8 +1,8 @@
-"""The command line, ``run.py``: jobs, output files, exit statuses and atomic writes.
+"""The command line (``scenarios.cli``, ``run.py``): jobs, files, exit statuses, atomic writes.
 
 The contract (``run.py``'s docstring and the house style): exit 0 on success, 2 on a bad
 argument with one line on stderr and never a traceback, 3 when the market diverged, in which
-case what was simulated is still written. Most tests call ``run.main`` in-process; a few run
+case what was simulated is still written. Most tests call ``cli.main`` in-process; a few run
 ``python run.py`` in a subprocess to see the real exit status and stderr.
 """
 
@@ -16,11 +16,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import run
-from market import scenarios
 from market.io import atomic_write
+from scenarios import cli as run
 
-ROOT = Path(run.__file__).resolve().parent
+ROOT = Path(__file__).resolve().parents[2]
 
 SERIES_COLUMNS = ["price", "value", "ret", "mispricing", "net_order", "eta", "xi",
                   "active_value", "active_trend"]
@@ -33,7 +32,7 @@ DIVERGING = ["--value-investors", "2", "--capital", "1.5", "--activity", "1", "-
 def call(capsys, *argv):
     """``run.main(argv)`` -> (exit status, stdout, stderr); argparse exits become statuses."""
     try:
-        code = run.main([str(a) for a in argv])
+        code = run.main([str(a) for a in argv], prog="run.py")
     except SystemExit as exc:
         code = exc.code
     out, err = capsys.readouterr()
@@ -57,7 +56,8 @@ def test_list_prints_every_job(capsys):
     assert code == 0 and err == ""
     listed = [line.split()[0] for line in out.splitlines() if line.strip()]
     assert listed == list(run.JOBS)
-    assert set(listed) >= set(scenarios.SCENARIOS) | {"paper", "simulate", "bench"}
+    assert set(listed) >= {"kesten", "value-investors", "critical", "always-active", "lyapunov",
+                           "paper", "simulate", "bench"}
     for job in listed:  # every listed job is a real command
         code, help_text, _ = call(capsys, job, "--help")
         assert code == 0 and "--json" in help_text
@@ -114,12 +114,12 @@ def test_same_seed_same_series(capsys, tmp_path):
 
 
 def test_scenario_job_passes_sizes_and_prints_its_summary(capsys, tmp_path):
-    code, out, err = call(capsys, "value-investors", "--steps", 5000, "--seeds", 1, "--quiet",
-                          "--json", "--out", tmp_path)
+    code, out, err = call(capsys, "value-investors", "--steps", 10_000, "--seeds", 1,
+                          "--quiet", "--json", "--out", tmp_path)
     assert code == 0, err
     printed = json.loads(out)
     assert printed == json.loads((tmp_path / "summary.json").read_text())
-    assert printed["steps"] == 5000 and printed["seeds"] == [2001]
+    assert printed["steps"] == 10_000 and len(printed["runs"]) == 1
 
 
 def test_kesten_job_takes_the_markets_parameters(capsys, tmp_path):
@@ -144,7 +144,10 @@ BAD_SIMULATE = [
     (["--steps", "abc"], "steps"),
     (["--value-investors", "0", "--trend-followers", "0"], "trader"),
     (["--liquidity", "0"], "liquidity"),
-    (["--value-noise", "-0.1"], "value_noise"),
+    (["--value-noise", "-0.1"], "--value-noise"),
+    (["--activity", "-inf"], "--activity"),
+    (["--seed", "-1"], "--seed"),
+    (["--out", ""], "--out"),
     (["--capital", "value=0.1,bogus=2"], "bogus"),
     (["--seed", "-1"], "seed"),
     (["--engine", "fast"], "engine"),
@@ -174,6 +177,10 @@ BAD_OTHER = [
     (["critical", "--seeds", "0"], "seeds"),
     (["paper", "--seeds", "0"], "seeds"),
     (["critical", "--steps", "x"], "steps"),
+    (["critical", "--steps", "1000", "--seeds", "1"], "--steps: expected an integer >= 10000"),
+    (["value-investors", "--steps", "10"], "--steps: expected an integer >= 10000"),
+    (["always-active", "--steps", "1"], "--steps: expected an integer >= 2000"),
+    (["simulate", "--steps", "1000000000000"], "--steps: 1,000,000,000,000 steps need about"),
 ] + [([job, "--steps", "0"], "steps")
      for job in ("paper", "value-investors", "critical", "always-active", "lyapunov")]
 

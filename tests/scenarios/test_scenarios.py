@@ -1,8 +1,8 @@
-"""``market.scenarios``: the paper's experiments at tiny sizes, their files and their numbers.
+"""``scenarios``: the paper's experiments at tiny sizes, their files and their numbers.
 
 Each scenario promises a folder (PNG figures, the CSV data behind them and a ``summary.json``
-holding every parameter, seed, version and statistic it reports) and a summary dict equal to
-that file. The numbers checked against known truth are the paper's published moments (section
+holding every parameter, seed, version and statistic it reports) and a typed result whose
+``to_dict()`` equals that file. The numbers checked against known truth are the paper's published moments (section
 2.4: 0.95, 0.996598, 1.13478 for N = 1000, p = 9.5e-3, alpha = 0.1), the closed-form binomial
 moments, Kesten's equation ``E[alpha_n^mu] = 1`` (``docs/model.md``), and the simulated tail
 index against ``mu`` within the run's own reported uncertainty.
@@ -26,8 +26,18 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from market import FarmerModel, scenarios  # noqa: E402
-from market.io import to_jsonable  # noqa: E402
+from analysis.common import jsonable  # noqa: E402
+from market import FarmerModel  # noqa: E402
+from scenarios.always_active import always_active  # noqa: E402
+from scenarios.common import spawn  # noqa: E402
+from scenarios.critical import CRITICAL, critical  # noqa: E402
+from scenarios.kesten import kesten  # noqa: E402
+from scenarios.lyapunov import lyapunov  # noqa: E402
+from scenarios.paper import paper  # noqa: E402
+from scenarios.value_investors import value_investors  # noqa: E402
+
+SCENARIOS = {"kesten": kesten, "value-investors": value_investors, "critical": critical,
+             "always-active": always_active, "lyapunov": lyapunov}
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -59,27 +69,22 @@ CSV_COLUMNS = {
 SUMMARY_KEYS = {
     "kesten": {"parameters", "binomial_moments", "activity_moments", "intervals", "interval_k",
                "mu"},
-    "value-investors": {"parameters", "steps", "seeds", "kesten_mu", "tail_index_mean",
+    "value-investors": {"parameters", "steps", "seed", "kesten_mu", "tail_index_mean",
                         "tail_index_se", "runs"},
-    "critical": {"parameters", "steps", "seeds", "tail_upper_mean", "beta_1_mean",
-                 "lyapunov_mean", "runs"},
+    "critical": {"parameters", "steps", "seed", "tail_upper_mean", "beta_1_mean",
+                 "lyapunov_mean", "runs", "acf_lag1_hac_se", "beta_1_short_memory_mean"},
     "always-active": {"parameters", "steps", "seed", "spectral_radius", "returns"},
     "lyapunov": {"parameters", "steps", "seed", "grid", "critical_capital",
                  "critical_capital_stderr"},
 }
 COMMON_KEYS = {"scenario", "versions", "wall_seconds", "figures"}
 
-#: The verdicts REPORT.md may give (the task's fixed vocabulary).
-VERDICT = re.compile(r"^(holds|does not hold|holds only .+|mixed .+)$")
-VERDICT_PREFIX = re.compile(r"^(holds|does not hold|mixed)\b")
+def _jsonable(result) -> dict:
+    return json.loads(json.dumps(jsonable(result)))
 
 
-def _jsonable(summary: dict) -> dict:
-    return json.loads(json.dumps(to_jsonable(summary)))
-
-
-def _without_wall(summary: dict) -> dict:
-    return {k: v for k, v in _jsonable(summary).items() if k != "wall_seconds"}
+def _without_wall(result) -> dict:
+    return {k: v for k, v in _jsonable(result).items() if k != "wall_seconds"}
 
 
 def _se(values) -> float:
@@ -95,7 +100,7 @@ def tiny(tmp_path_factory):
     def run(name):
         if name not in cache:
             out = tmp_path_factory.mktemp(name)
-            func = scenarios.SCENARIOS[name][0]
+            func = SCENARIOS[name]
             cache[name] = (out, func(out, quiet=True, **TINY[name]))
         return cache[name]
 
@@ -105,8 +110,8 @@ def tiny(tmp_path_factory):
 # ---------------------------------------------------------------------------- files
 @pytest.mark.parametrize("name", list(TINY))
 def test_scenario_writes_the_files_it_promises(tiny, name):
-    out, summary = tiny(name)
-    figures = summary["figures"]
+    out, result = tiny(name)
+    figures = result.figures
     assert figures, "every scenario draws at least one figure"
     for fig in figures:
         path = out / fig
@@ -119,7 +124,7 @@ def test_scenario_writes_the_files_it_promises(tiny, name):
         assert len(frame) > 0, csv
         assert frame.select_dtypes("number").notna().any().all(), csv
     on_disk = json.loads((out / "summary.json").read_text())
-    assert on_disk == _jsonable(summary)
+    assert on_disk == _jsonable(result)
     missing = (SUMMARY_KEYS[name] | COMMON_KEYS) - set(on_disk)
     assert not missing
     assert on_disk["scenario"] == name
@@ -138,25 +143,27 @@ def test_scenario_writes_the_files_it_promises(tiny, name):
     "lyapunov",
 ])
 def test_every_figure_has_its_data(tiny, name):
-    out, summary = tiny(name)
-    assert len(list(out.glob("*.csv"))) >= len(summary["figures"])
+    out, result = tiny(name)
+    assert len(list(out.glob("*.csv"))) >= len(result.figures)
 
 
 @pytest.mark.parametrize("call", [
-    lambda out: scenarios.value_investors(out, steps=0, quiet=True),
-    lambda out: scenarios.value_investors(out, steps=1000, seeds=0, quiet=True),
-    lambda out: scenarios.critical(out, steps=-5, quiet=True),
-    lambda out: scenarios.critical(out, steps=1000, seeds=1.5, quiet=True),
-    lambda out: scenarios.always_active(out, steps=0),
-    lambda out: scenarios.lyapunov(out, steps=0, quiet=True),
-    lambda out: scenarios.paper(out, steps=0, quiet=True),
-    lambda out: scenarios.paper(out, steps=1000, seeds=0, quiet=True),
-    lambda out: scenarios.kesten(out, n=0),
-    lambda out: scenarios.kesten(out, p=1.5),
+    lambda out: value_investors(out, steps=0, quiet=True),
+    lambda out: value_investors(out, steps=1000, seeds=0, quiet=True),
+    lambda out: critical(out, steps=-5, quiet=True),
+    lambda out: critical(out, steps=1000, seeds=1.5, quiet=True),
+    lambda out: always_active(out, steps=0),
+    lambda out: lyapunov(out, steps=0, quiet=True),
+    lambda out: paper(out, steps=0, quiet=True),
+    lambda out: paper(out, steps=1000, seeds=0, quiet=True),
+    lambda out: kesten(out, n=0),
+    lambda out: kesten(out, p=1.5),
+    lambda out: value_investors(out, steps=9_999, quiet=True),
+    lambda out: critical(out, steps=9_999, quiet=True),
 ])
 def test_bad_sizes_raise_before_writing(tmp_path, call):
     out = tmp_path / "out"
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^(steps|seeds|n|p): "):
         call(out)
     assert not out.exists() or not any(out.iterdir())
 
@@ -164,6 +171,7 @@ def test_bad_sizes_raise_before_writing(tmp_path, call):
 # ---------------------------------------------------------------------------- kesten
 def test_kesten_reproduces_the_papers_moments(tiny):
     _, s = tiny("kesten")
+    s = s.to_dict()
     n, p, alpha = s["parameters"]["n"], s["parameters"]["p"], s["parameters"]["alpha"]
     assert (n, p, alpha) == (1000, 9.5e-3, 0.1)
     e = s["activity_moments"]
@@ -194,9 +202,10 @@ def test_kesten_reproduces_the_papers_moments(tiny):
 def test_value_investors_summary_is_consistent(tiny):
     _, s = tiny("value-investors")
     _, k = tiny("kesten")
+    s, k = s.to_dict(), k.to_dict()
     assert s["kesten_mu"] == pytest.approx(k["mu"], rel=1e-12)
-    assert s["seeds"] == [2001, 2002] and s["steps"] == 20_000
-    assert [r["seed"] for r in s["runs"]] == s["seeds"]
+    assert s["seed"] == 2001 and s["steps"] == 20_000
+    assert [r["spawn_index"] for r in s["runs"]] == [0, 1]
     assert all(r["steps"] == 20_000 and r["diverged"] is None for r in s["runs"])
     alphas = [r["tail_index"] for r in s["runs"]]
     assert s["tail_index_mean"] == pytest.approx(np.mean(alphas), rel=1e-12)
@@ -214,7 +223,7 @@ def test_value_investors_tail_index_is_kestens_mu(steps, seeds):
     The tolerance is three of the run's own standard errors: the larger of the across-seed
     standard error and the typical per-run Hill standard error alpha / sqrt(k).
     """
-    s = scenarios.value_investors(None, steps=steps, seeds=seeds, quiet=True)
+    s = value_investors(None, steps=steps, seeds=seeds, quiet=True).to_dict()
     assert all(r["diverged"] is None for r in s["runs"])
     per_run = float(np.median([r["stderr"] for r in s["runs"]]))
     tolerance = 3 * max(s["tail_index_se"], per_run)
@@ -224,22 +233,26 @@ def test_value_investors_tail_index_is_kestens_mu(steps, seeds):
 
 # ---------------------------------------------------------------------------- critical
 def test_critical_summary_is_consistent(tiny):
-    _, s = tiny("critical")
-    assert s["parameters"] == {**scenarios.CRITICAL, **SMALL}
-    assert s["seeds"] == [2002, 2003] and s["diverged_runs"] == 0
+    _, result = tiny("critical")
+    s = result.to_dict()
+    assert s["parameters"] == jsonable({**CRITICAL, **SMALL})
+    assert s["seed"] == 2002 and len(s["runs"]) == 2 and s["diverged_runs"] == 0
     runs = s["runs"]
     assert all(r["steps"] == 10_000 and r["diverged"] is None for r in runs)
-    for key in ("beta_1", "lyapunov"):
+    for key in ("beta_1", "lyapunov", "acf_lag1"):
         values = [r[key] for r in runs]
         assert s[f"{key}_mean"] == pytest.approx(np.mean(values), rel=1e-12)
         assert s[f"{key}_se"] == pytest.approx(_se(values), rel=1e-12)
+    # The HAC error of the lag-1 autocorrelation is wider than the i.i.d. 1/sqrt(n) here:
+    # |r| is clustered.
+    assert all(h > 1 / math.sqrt(10_000) for h in s["acf_lag1_hac_se"])
     tails = [r["stylized"]["tail_upper"] for r in runs]
     assert s["tail_upper_mean"] == pytest.approx(np.mean(tails), rel=1e-12)
     assert all(t > 0 for t in tails)
     assert all(r["lyapunov_stderr"] > 0 for r in runs)
     # The figure 2 data is the first run's series, thinned: its first rows are the run's own.
     out, _ = tiny("critical")
-    model = FarmerModel(**s["parameters"], rng=2002)
+    model = FarmerModel(**result.parameters, rng=spawn(2002, 2)[0][0])
     model.run(200, progress=False, engine="compiled")
     head = pd.read_csv(out / "fig2_series.csv", index_col="step").iloc[:50]
     frame = model.results()
@@ -253,11 +266,13 @@ def test_always_active_spectral_radius_is_the_companion_roots(tiny):
     """With p = 1 the returns are an AR(theta_max) with constant coefficients (docs/model.md):
     r_{n+1} = -(a_vi - a_tf) r_n - sum_theta A(theta) r_{n-theta} + a_vi eta_n. Its spectral
     radius is the largest root modulus of the characteristic polynomial."""
-    _, s = tiny("always-active")
-    params = s["parameters"]
+    _, result = tiny("always-active")
+    s = result.to_dict()
+    params = result.parameters
     assert params["activity"] == 1.0
-    assert params["capital"] == pytest.approx(scenarios.CRITICAL["capital"] * SMALL["activity"])
-    pop = FarmerModel(**params, rng=s["seed"]).population
+    assert params["capital"] == pytest.approx(CRITICAL["capital"] * SMALL["activity"])
+    model_rng = np.random.default_rng(np.random.SeedSequence(s["seed"]).spawn(2)[0])
+    pop = FarmerModel(**params, rng=model_rng).population
     a = pop.alpha
     a_vi = a[: pop.n_value].sum()
     A = np.bincount(pop.lag[pop.n_value:], weights=a[pop.n_value:], minlength=pop.max_lag + 1)
@@ -267,12 +282,13 @@ def test_always_active_spectral_radius_is_the_companion_roots(tiny):
     assert s["spectral_radius"] < 1
     assert s["diverged"] is None and s["returns"]["n"] == s["steps"]
     # The paper's capital with activity 1 explodes (what the scenario reports in one line).
-    assert isinstance(s["paper_capital_with_activity_1"]["diverged_at_step"], int)
+    assert isinstance(s["paper_capital_diverged_at_step"], int)
 
 
 # ---------------------------------------------------------------------------- lyapunov
 def test_lyapunov_critical_capital_lies_where_the_grid_changes_sign(tiny):
     _, s = tiny("lyapunov")
+    s = s.to_dict()
     c = s["parameters"]["capital"]
     grid = pd.DataFrame(s["grid"])
     assert len(grid) == 2 * TINY["lyapunov"]["points"]
@@ -290,27 +306,27 @@ def test_lyapunov_critical_capital_lies_where_the_grid_changes_sign(tiny):
 @pytest.mark.parametrize("name", ["value-investors", "critical", "lyapunov"])
 def test_same_seed_same_summary(tiny, tmp_path, name):
     first_out, first = tiny(name)
-    again = scenarios.SCENARIOS[name][0](tmp_path, quiet=True, **TINY[name])
+    again = SCENARIOS[name](tmp_path, quiet=True, **TINY[name])
     assert _without_wall(again) == _without_wall(first)
     for csv in CSV_COLUMNS[name]:
         assert (tmp_path / csv).read_bytes() == (first_out / csv).read_bytes(), csv
 
 
 # ---------------------------------------------------------------------------- paper
-PAPER_STEPS, PAPER_SEEDS = 3000, 2
+PAPER_STEPS, PAPER_SEEDS = 10_000, 2
 
 
 @pytest.fixture(scope="module")
 def paper_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    return out, scenarios.paper(out, steps=PAPER_STEPS, seeds=PAPER_SEEDS, quiet=True)
+    return out, paper(out, steps=PAPER_STEPS, seeds=PAPER_SEEDS, quiet=True)
 
 
 def _table(report: str) -> list[list[str]]:
     """The rows of the claims table, each split into cells on unescaped pipes."""
     lines = report.splitlines()
-    start = lines.index("| claim | paper | ours | verdict |")
-    assert re.fullmatch(r"\|(\s*:?-+:?\s*\|){4}", lines[start + 1])
+    start = lines.index("| claim | paper | ours | verdict | why |")
+    assert re.fullmatch(r"\|(\s*:?-+:?\s*\|){5}", lines[start + 1])
     rows = []
     for line in lines[start + 2:]:
         if not line.startswith("|"):
@@ -320,21 +336,20 @@ def _table(report: str) -> list[list[str]]:
 
 
 def test_paper_writes_report_with_one_row_per_claim(paper_run):
-    out, summary = paper_run
-    report = (out / "REPORT.md").read_text()
-    rows = _table(report)
-    claims = summary["claims"]
-    assert len(rows) == len(claims) > 0
-    verdicts = [row[-1] for row in rows]
-    assert verdicts == [c["verdict"] for c in claims]
-    for v in verdicts:
-        assert VERDICT_PREFIX.match(v), v
-    assert json.loads((out / "summary.json").read_text()) == _jsonable(summary)
-    for name in scenarios.SCENARIOS:
+    from scenarios.claims import CLAIMS, VERDICTS
+
+    out, results = paper_run
+    rows = _table((out / "REPORT.md").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(rows) == len(summary["claims"]) == len(CLAIMS)
+    assert all(len(row) == 5 for row in rows)
+    assert [row[3] for row in rows] == [c["verdict"] for c in summary["claims"]]
+    assert all(row[3] in VERDICTS for row in rows)
+    for name in SCENARIOS:
         sub = json.loads((out / name / "summary.json").read_text())
-        assert sub["scenario"] == name
+        assert sub == _jsonable(results[name])
     sizes = json.loads((out / "value-investors" / "summary.json").read_text())
-    assert sizes["steps"] == PAPER_STEPS and len(sizes["seeds"]) == PAPER_SEEDS
+    assert sizes["steps"] == PAPER_STEPS and len(sizes["runs"]) == PAPER_SEEDS
 
 
 def test_paper_report_links_point_to_files(paper_run):
@@ -347,52 +362,43 @@ def test_paper_report_links_point_to_files(paper_run):
         assert path.is_file() and path.read_bytes()[:8] == PNG_SIGNATURE, link
 
 
-def test_paper_report_rows_have_four_cells(paper_run):
-    out, _ = paper_run
-    rows = _table((out / "REPORT.md").read_text())
-    assert all(len(row) == 4 for row in rows), [row for row in rows if len(row) != 4]
+def test_report_numbers_are_the_results_numbers(paper_run):
+    """The 'ours' cells print the numbers of the scenario results, not others."""
+    out, results = paper_run
+    rows = {row[0]: row for row in _table((out / "REPORT.md").read_text())}
+    c = results["critical"]
+    lyap = next(r for k, r in rows.items() if "zero-Lyapunov" in k)
+    assert f"{c.lyapunov_mean:.2g}" in lyap[2]
+    kest = next(r for k, r in rows.items() if "very close to 2" in k)
+    assert f"{results['kesten'].mu:.4f}" == kest[2]
 
 
-def test_paper_verdicts_use_the_fixed_vocabulary(paper_run):
-    out, _ = paper_run
-    s = {name: json.loads((out / name / "summary.json").read_text())
-         for name in scenarios.SCENARIOS}
-    # Force the critical-capital claim to fail, so the "does not hold" branch is exercised.
-    s["lyapunov"]["critical_capital"] = 0.09
-    s["lyapunov"]["critical_capital_stderr"] = 0.001
-    for _, _, _, verdict in scenarios._claims(s):
-        assert VERDICT.match(verdict), verdict
+def test_unmeasured_quantities_are_not_measured_never_a_verdict(paper_run):
+    from dataclasses import replace
+
+    from scenarios.claims import NOT_MEASURED, evaluate
+
+    _, results = paper_run
+    broken = dict(results)
+    broken["value-investors"] = replace(results["value-investors"], tail_index_mean=math.nan)
+    broken["lyapunov"] = replace(results["lyapunov"], critical_capital=math.nan)
+    broken["critical"] = replace(results["critical"], beta_1_long_mean=None,
+                                 lyapunov_mean=math.nan)
+    verdicts = {c.key: v.word for c, _, v in evaluate(broken)}
+    for key in ("tail-value", "critical-capital", "beta", "lyapunov"):
+        assert verdicts[key] == NOT_MEASURED, key
 
 
-def test_unmeasured_quantities_never_hold(paper_run):
-    # A claim whose number could not be measured must not read "holds".
-    out, _ = paper_run
-    s = {name: json.loads((out / name / "summary.json").read_text())
-         for name in scenarios.SCENARIOS}
-    s["value-investors"]["tail_index_mean"] = None
-    s["lyapunov"]["critical_capital"] = None
-    for run in s["critical"]["runs"]:
-        if "lyapunov" in run:
-            run["lyapunov"] = None
-    for t in s["critical"].get("tail_runs", []):
-        t["upper"] = None
-    s["critical"]["beta_1_mean"] = s["critical"]["beta_1_long_mean"] = None
-    verdicts = {claim: verdict for claim, _, _, verdict in scenarios._claims(s)}
-    for claim in ("Figure 1", "zero-Lyapunov", "critical capital", "return tails", "beta_1"):
-        matched = [v for c, v in verdicts.items() if claim in c]
-        assert matched, claim
-        assert all(v == scenarios.NOT_MEASURED for v in matched), (claim, matched)
+def test_claims_follow_the_numbers(paper_run):
+    from dataclasses import replace
 
+    from scenarios.claims import FAILS, HOLDS, evaluate
 
-def test_claims_follow_the_numbers_not_the_wording(paper_run):
-    out, _ = paper_run
-    s = {name: json.loads((out / name / "summary.json").read_text())
-         for name in scenarios.SCENARIOS}
-    # Push every critical-run tail index outside [2, 4]: the claim must fail.
-    for t in s["critical"].get("tail_runs", []):
-        t["upper"], t["lower"] = 5.0, 5.5
-    s["critical"]["tail_upper_mean"], s["critical"]["tail_lower_mean"] = 5.0, 5.5
-    rows = {claim: verdict for claim, _, _, verdict in scenarios._claims(s)}
-    tails = [v for c, v in rows.items() if "return tails" in c]
-    if s["critical"].get("tail_runs"):
-        assert tails == ["does not hold"]
+    _, results = paper_run
+    c = results["critical"]
+    outside = dict(results, critical=replace(c, tail_upper_mean=5.0, tail_upper_se=0.1,
+                                             tail_lower_mean=5.5, tail_lower_se=0.1))
+    assert {k.key: v.word for k, _, v in evaluate(outside)}["tails"] == FAILS
+    inside = dict(results, critical=replace(c, tail_upper_mean=3.0, tail_upper_se=0.1,
+                                            tail_lower_mean=3.1, tail_lower_se=0.1))
+    assert {k.key: v.word for k, _, v in evaluate(inside)}["tails"] == HOLDS

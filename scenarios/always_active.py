@@ -1,0 +1,157 @@
+"""Every trader active at every step: is the mispricing a random walk, are returns stationary?
+
+Paper section 2.5 (``docs/model.md``, "Both kinds"): with ``p_i = 1`` the coefficients of the
+aggregate law are constant. Summing it over ``n`` gives
+``(1 + alpha_vi) sum r = alpha_vi sum eta + O(1)``, so ``m_n = -v_n / (1 + alpha_vi)`` plus a
+stationary part: a random walk whose steps have sd ``sigma_eta / (1 + alpha_vi)``. The
+population is the critical one with the same expected active capital (``c p`` at ``p = 1``);
+with the paper's own ``c`` and ``p = 1`` the market explodes, which is reported too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from analysis.stationarity import adf_test, variance_ratio
+from market.io import return_statistics, write_frame
+
+from .common import ScenarioResult, Timer, check_sizes, pyplot, run_model, save_figure
+from .critical import CRITICAL
+
+__all__ = ["AlwaysActiveScenario", "always_active", "ADF_LONG_LAGS", "MIN_STEPS"]
+
+#: Lagged differences of the long-lag ADF test of the mispricing.
+ADF_LONG_LAGS = 200
+#: Shortest run: ADF with ADF_LONG_LAGS lags wants at least 8 points a lag.
+MIN_STEPS = 2_000
+
+
+def companion_radius(pop) -> float:
+    """Spectral radius of the constant companion matrix when every trader is always active."""
+    a = pop.alpha
+    vi = float(a[: pop.n_value].sum())
+    tf_lags = pop.lag[pop.n_value:]
+    weights = np.bincount(tf_lags, weights=a[pop.n_value:], minlength=pop.max_lag + 1)
+    dim = max(pop.max_lag, 0) + 1
+    J = np.zeros((dim, dim))
+    J[:-1, 1:] = np.eye(dim - 1)
+    J[-1, -1] = -(vi - weights.sum())
+    for theta in range(1, pop.max_lag + 1):
+        J[-1, -1 - theta] = -weights[theta]
+    return float(np.max(np.abs(np.linalg.eigvals(J))))
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class AlwaysActiveScenario(ScenarioResult):
+    """The always-active market: unit-root tests and the random-walk regression.
+
+    Attributes
+    ----------
+    steps, seed : int
+    diverged : dict or None
+    spectral_radius : float
+        Of the constant companion matrix (below 1: stationary returns).
+    paper_capital_diverged_at_step : int or None
+        With the paper's ``c`` and ``p = 1`` (5000 steps tried).
+    paper_capital : float
+    returns : dict
+    measured : dict
+        The tests (empty if the run diverged): ADF of ``m_n`` with the default and with
+        :data:`ADF_LONG_LAGS` lags, ADF of ``r_n``, the regression slope of ``m_n`` on ``v_n``
+        against its prediction ``-1/(1 + alpha_vi)``, ADF of the residual, variances.
+    """
+
+    name = "always-active"
+
+    steps: int
+    seed: int
+    diverged: dict | None
+    spectral_radius: float
+    paper_capital: float
+    paper_capital_diverged_at_step: int | None
+    returns: dict
+    measured: dict
+
+
+def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet: bool = False,
+                  **overrides) -> AlwaysActiveScenario:
+    """Run the always-active market once and test its mispricing and returns."""
+    check_sizes(steps, min_steps=MIN_STEPS)
+    timer = Timer()
+    base = {**CRITICAL, **overrides}
+    params = {**base, "activity": 1.0, "capital": base["capital"] * base["activity"]}
+    model_ss, blow_ss = np.random.SeedSequence(seed).spawn(2)
+    _, blow_div = run_model({**base, "activity": 1.0}, 5000, np.random.default_rng(blow_ss))
+    # 10^4 orders a step on the agent engine or a long compiled run: a bar unless quiet.
+    model, diverged = run_model(params, steps, np.random.default_rng(model_ss),
+                                progress=not quiet)
+    frame = model.results()
+    r = frame["ret"].to_numpy()
+    m = frame["mispricing"].to_numpy()
+    radius = companion_radius(model.population)
+    measured, figures = {}, ()
+    if diverged is None:
+        adf_m, adf_r = adf_test(m), adf_test(r)
+        vr = variance_ratio(m)
+        pop = model.population
+        a_vi = float(pop.alpha[: pop.n_value].sum())
+        v = frame["value"].to_numpy()
+        slope = float(np.polyfit(v, m, 1)[0])
+        predicted = -1.0 / (1.0 + a_vi)
+        adf_resid = adf_test(m - predicted * v)
+        walk = predicted * v
+        rest = m - walk
+        # Delta m = Delta walk + Delta rest with var(Delta rest) >> var(Delta walk): an MA
+        # root near -1, where ADF with few lags over-rejects a unit root (Schwert 1989).
+        long_lags = min(ADF_LONG_LAGS, m.size // 8)
+        adf_long = adf_test(m, lags=long_lags)
+        measured = {"mispricing_adf": adf_m.statistic, "mispricing_adf_lags": adf_m.lags,
+                    "mispricing_unit_root": not adf_m.stationary,
+                    "mispricing_adf_long": adf_long.statistic,
+                    "mispricing_adf_long_lags": long_lags,
+                    "mispricing_unit_root_long": not adf_long.stationary,
+                    "returns_adf": adf_r.statistic, "returns_stationary": adf_r.stationary,
+                    "adf_critical_5pct": adf_m.critical_values["5%"],
+                    "mispricing_variance_ratio": dict(zip(map(str, vr.horizons), vr.ratio)),
+                    "alpha_vi": a_vi,
+                    "mispricing_on_value_slope": slope,
+                    "mispricing_on_value_slope_predicted": predicted,
+                    "residual_adf": adf_resid.statistic,
+                    "residual_stationary": adf_resid.stationary,
+                    "walk_variance": float(np.var(walk)), "rest_variance": float(np.var(rest)),
+                    "walk_increment_variance": float(np.var(np.diff(walk))),
+                    "rest_increment_variance": float(np.var(np.diff(rest)))}
+        if out is not None:
+            figures = _figures(Path(out), frame, params, radius, adf_m, adf_r)
+    result = AlwaysActiveScenario(
+        parameters=params, steps=steps, seed=seed, diverged=diverged, spectral_radius=radius,
+        paper_capital=base["capital"],
+        paper_capital_diverged_at_step=None if blow_div is None else blow_div["step"],
+        returns=return_statistics(r), measured=measured, figures=figures)
+    result = replace(result, wall_seconds=timer.elapsed)
+    if out is not None:
+        result.write_summary(out)
+    return result
+
+
+def _figures(out, frame, params, radius, adf_m, adf_r) -> tuple:
+    plt = pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axes[0].plot(frame.index, frame["mispricing"], lw=0.6)
+    axes[0].set_ylabel("mispricing m_n")
+    axes[1].plot(frame.index, frame["ret"], lw=0.4, color="k")
+    axes[1].set_ylabel("return r_n")
+    axes[2].plot(frame.index, frame["price"], lw=0.6, label="log price")
+    axes[2].plot(frame.index, frame["value"], lw=0.6, label="log value")
+    axes[2].legend()
+    axes[2].set_xlabel("step n")
+    axes[0].set_title(f"Always active: c = {params['capital']:g}, p = 1, "
+                      f"spectral radius {radius:.4f}; ADF m: {adf_m.statistic:.2f}, "
+                      f"ADF r: {adf_r.statistic:.2f}", fontsize=9)
+    name = save_figure(fig, out / "always_active_series.png")
+    write_frame(out / "always_active_series.csv",
+                frame[["price", "value", "ret", "mispricing"]])
+    return (name,)

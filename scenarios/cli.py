@@ -1,0 +1,300 @@
+"""The command line of the linear random Farmer model: ``farmer-abm <job> [options]``.
+
+In a checkout, ``python run.py <job> ...`` is the same command. Every job is a function of
+:mod:`scenarios` that a notebook can call the same way. Exit status: 0 success; 2 a bad
+argument or an output folder that cannot be written, one line on stderr naming the flag, and
+checked before any work; 3 the market diverged (what was simulated is still written); 130
+interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+
+EXIT_BAD_ARGUMENT = 2
+EXIT_DIVERGED = 3
+EXIT_INTERRUPTED = 130
+
+#: Parameter names in library messages -> the flag a user of the command line typed.
+FLAGS = {
+    "rng": "--seed", "seed": "--seed", "steps": "--steps", "seeds": "--seeds", "out": "--out",
+    "value_investors": "--value-investors", "trend_followers": "--trend-followers",
+    "capital": "--capital", "activity": "--activity", "lag": "--lag",
+    "liquidity": "--liquidity", "value_noise": "--value-noise", "price_noise": "--price-noise",
+    "engine": "--engine", "repeats": "--repeats", "n": "--n", "p": "--p", "alpha": "--alpha",
+    "k_max": "--n", "lyapunov_steps": "--steps",
+}
+
+JOBS = {
+    "paper": "every scenario below into one folder, plus REPORT.md (the main job)",
+    "kesten": "moments M^(1..4), E[alpha_n^k], intervals I_{k,k+1} and Kesten's mu",
+    "value-investors": "figure 1: value investors only, Hill plots against Kesten's mu",
+    "critical": "figures 2-4: the critical population: series, ACF, delta_1, tails, lambda_1",
+    "always-active": "the same population trading at every step: random-walk mispricing?",
+    "lyapunov": "largest Lyapunov exponent against capital and activity, critical point",
+    "simulate": "one model run from command-line parameters: series.csv and summary.json",
+    "bench": "benchmarks: plain Mesa model vs agent engine vs compiled engine, and the analysis",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr and exit status 2."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_ARGUMENT, f"{self.prog}: error: {message}\n")
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def _number(text: str) -> float:
+    return float(text)
+
+
+def _number_or_kinds(text: str):
+    """``0.1`` -> 0.1; ``value=0.1,trend=0.05`` -> {"value": 0.1, "trend": 0.05}."""
+    if "=" in text:
+        out = {}
+        for part in text.split(","):
+            key, _, val = part.partition("=")
+            out[key.strip()] = float(val)
+        return out
+    return float(text)
+
+
+def _lag(text: str):
+    """``5`` -> 5; ``1:100`` -> (1, 100) drawn uniformly; ``1,2,3`` -> [1, 2, 3]."""
+    if ":" in text:
+        lo, _, hi = text.partition(":")
+        return (int(lo), int(hi))
+    if "," in text:
+        return [int(v) for v in text.split(",")]
+    return int(text)
+
+
+def _typed(convert, what):
+    def parse(text):
+        try:
+            return convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid {what}: {text!r}") from None
+
+    return parse
+
+
+def _flag_message(message: str) -> str:
+    """Name the flag, not the library's parameter, at the head of an error message."""
+    match = re.match(r"^([A-Za-z_][A-Za-z0-9_]*)(\[[^\]]*\])?:", message)
+    if match and match.group(1) in FLAGS:
+        return FLAGS[match.group(1)] + (match.group(2) or "") + message[match.end(1) +
+                                                                         len(match.group(2) or ""):]
+    return message
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--activity -inf`` -> ``--activity=-inf``: argparse reads ``-inf`` as an option."""
+    out, i = [], 0
+    while i < len(argv):
+        tok = argv[i]
+        if (tok.startswith("--") and "=" not in tok and i + 1 < len(argv)
+                and argv[i + 1].startswith("-") and _looks_numeric(argv[i + 1])):
+            out.append(f"{tok}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
+def _looks_numeric(text: str) -> bool:
+    head = text.split(",")[0].split(":")[0].split("=")[-1]
+    try:
+        float(head)
+    except ValueError:
+        return False
+    return True
+
+
+def cmd_list(args) -> int:
+    width = max(map(len, JOBS))
+    for name, text in JOBS.items():
+        print(f"{name:<{width}}  {text}")
+    return 0
+
+
+def _print_json(data) -> None:
+    from analysis.common import jsonable
+
+    print(json.dumps(jsonable(data), indent=2))
+
+
+def cmd_simulate(args) -> int:
+    from .simulate import check_memory, check_output_folder, simulate
+
+    out = args.out if args.out is not None else "results/simulate"
+    check_memory(args.steps)
+    check_output_folder(out)
+    params = {
+        "value_investors": args.value_investors,
+        "trend_followers": args.trend_followers,
+        "capital": args.capital,
+        "activity": args.activity,
+        "lag": args.lag,
+        "liquidity": args.liquidity,
+        "value_noise": args.value_noise,
+        "price_noise": args.price_noise,
+    }
+    _, summary = simulate(params, args.steps, seed=args.seed, out=out, engine=args.engine,
+                          progress=False if args.quiet else None)
+    if args.json:
+        _print_json(summary)
+    else:
+        r = summary["returns"]
+        print(f"steps run: {summary['steps_run']} of {summary['steps_requested']}  "
+              f"seed: {summary['seed']}  engine: {summary['engine']}  "
+              f"wall: {summary['wall_seconds']:.2f} s")
+        if r.get("n"):
+            print(f"returns: std {r['std']:.4g}, excess kurtosis "
+                  f"{r.get('excess_kurtosis', 'n/a')}, lag-1 acf {r.get('acf_lag1', 'n/a')}")
+        for path in summary.get("files", []):
+            print(f"wrote {path}")
+    if summary["diverged"] is not None:
+        print(f"{args.prog}: {summary['diverged']['message']}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return 0
+
+
+def _scenario(name):
+    from . import always_active, critical, kesten, lyapunov, paper, value_investors
+
+    return {"paper": paper.paper, "kesten": kesten.kesten,
+            "value-investors": value_investors.value_investors,
+            "critical": critical.critical, "always-active": always_active.always_active,
+            "lyapunov": lyapunov.lyapunov}[name]
+
+
+def cmd_scenario(args) -> int:
+    from .simulate import check_output_folder
+
+    out = args.out if args.out is not None else f"results/{args.scenario}"
+    check_output_folder(out)
+    kwargs = {"out": out, "quiet": args.quiet}
+    if args.scenario == "kesten":
+        kwargs.update(n=args.n, p=args.p, alpha=args.alpha)
+    for size in ("steps", "seeds"):
+        if getattr(args, size, None) is not None:
+            kwargs[size] = getattr(args, size)
+    result = _scenario(args.scenario)(**kwargs)
+    if args.json:
+        if args.scenario == "paper":
+            _print_json({name: res.to_dict() for name, res in result.items()})
+        else:
+            _print_json(result.to_dict())
+    else:
+        print(f"wrote {out}/" + ("REPORT.md" if args.scenario == "paper" else "summary.json"))
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import run_all
+
+    if args.repeats < 1:
+        raise ValueError(f"repeats: expected an integer >= 1, got {args.repeats}")
+    run_all(quick=args.quick, as_json=args.json, repeats=args.repeats)
+    return 0
+
+
+def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
+    parser = _Parser(prog=prog, description=__doc__.splitlines()[0].replace("``", ""),
+                     formatter_class=_Help)
+    sub = parser.add_subparsers(dest="job", required=True, parser_class=_Parser)
+
+    sub.add_parser("list", help="list the jobs").set_defaults(func=cmd_list)
+
+    def scenario(name, sizes=("steps", "seeds"), extra=None):
+        sp = sub.add_parser(name, help=JOBS[name], description=JOBS[name],
+                            formatter_class=_Help)
+        if "steps" in sizes:
+            sp.add_argument("--steps", type=_typed(int, "steps"), default=None,
+                            help="run length (default: the scenario's own)")
+        if "seeds" in sizes:
+            sp.add_argument("--seeds", type=_typed(int, "seeds"), default=None,
+                            help="independent runs (default: the scenario's own)")
+        if extra:
+            extra(sp)
+        sp.add_argument("--out", default=None, help=f"output folder (default results/{name})")
+        sp.add_argument("--json", action="store_true", help="print summary.json to stdout")
+        sp.add_argument("--quiet", action="store_true", help="no progress bars")
+        sp.set_defaults(func=cmd_scenario, scenario=name)
+        return sp
+
+    def kesten_args(sp):
+        sp.add_argument("--n", type=_typed(int, "N"), default=1000, help="traders N")
+        sp.add_argument("--p", type=_typed(_number, "p"), default=9.5e-3, help="activity p")
+        sp.add_argument("--alpha", type=_typed(_number, "alpha"), default=0.1,
+                        help="c / lambda")
+
+    scenario("paper")
+    scenario("kesten", sizes=(), extra=kesten_args)
+    scenario("value-investors")
+    scenario("critical")
+    scenario("always-active", sizes=("steps",))
+    scenario("lyapunov", sizes=("steps",))
+
+    sim = sub.add_parser("simulate", help=JOBS["simulate"], description=JOBS["simulate"],
+                         formatter_class=_Help)
+    sim.add_argument("--value-investors", type=_typed(int, "count"), default=1000)
+    sim.add_argument("--trend-followers", type=_typed(int, "count"), default=0)
+    sim.add_argument("--capital", type=_typed(_number_or_kinds, "capital"), default=0.1,
+                     help="c_i: a number, or value=C1,trend=C2 per kind")
+    sim.add_argument("--activity", type=_typed(_number_or_kinds, "activity"), default=9.5e-3,
+                     help="p_i: a number, or value=P1,trend=P2 per kind")
+    sim.add_argument("--lag", type=_typed(_lag, "lag"), default=1,
+                     help="trend-follower lag: N, MIN:MAX (uniform), or a list N1,N2,...")
+    sim.add_argument("--liquidity", type=_typed(_number, "liquidity"), default=1.0)
+    sim.add_argument("--value-noise", type=_typed(_number, "value noise"), default=0.1)
+    sim.add_argument("--price-noise", type=_typed(_number, "price noise"), default=0.0)
+    sim.add_argument("--steps", type=_typed(int, "steps"), default=100_000)
+    sim.add_argument("--seed", type=_typed(int, "seed"), default=None,
+                     help="generator seed (default: fresh, recorded in summary.json)")
+    sim.add_argument("--engine", choices=("auto", "agents", "compiled"), default="auto")
+    sim.add_argument("--out", default=None, help="output folder (default results/simulate)")
+    sim.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.set_defaults(func=cmd_simulate)
+
+    bench = sub.add_parser("bench", help=JOBS["bench"], description=JOBS["bench"],
+                           formatter_class=_Help)
+    bench.add_argument("--quick", action="store_true", help="small sizes, for a smoke check")
+    bench.add_argument("--repeats", type=_typed(int, "repeats"), default=3,
+                       help="timed runs per configuration")
+    bench.add_argument("--json", action="store_true", help="print the results as JSON")
+    bench.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv=None, prog: str = "farmer-abm") -> int:
+    parser = build_parser(prog)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parser.parse_args(_join_negative_values(argv))
+    args.prog = parser.prog
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"{parser.prog}: error: {_flag_message(str(exc))}", file=sys.stderr)
+        return EXIT_BAD_ARGUMENT
+    except OSError as exc:
+        print(f"{parser.prog}: error: cannot write the output: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGUMENT
+    except KeyboardInterrupt:
+        print(f"{parser.prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def entry() -> None:
+    """The ``farmer-abm`` console script."""
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""What every scenario shares: the result base class, figures, sizes and one model run.
+
+A scenario result is a frozen dataclass (:class:`ScenarioResult`) whose fields are the numbers
+the scenario measured; ``to_dict()`` is its ``summary.json`` and ``summary()`` a short text.
+Figures are drawn next to their scenario and written through :func:`save_figure` (atomic, like
+every file written here).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from analysis.inference import mean_and_stderr
+from analysis.results import Result
+from market import FarmerModel, MarketDivergence
+from market.io import atomic_write, versions, write_json
+from market.model import progress_bar
+
+__all__ = ["ScenarioResult", "save_figure", "pyplot", "check_sizes", "run_model", "bar",
+           "Timer", "mean_and_stderr", "fmt", "spawn"]
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ScenarioResult(Result):
+    """Common fields of every scenario's result.
+
+    Attributes
+    ----------
+    parameters : dict
+        The model parameters the scenario ran with.
+    wall_seconds : float
+        Wall time of the whole scenario, figures included.
+    versions : dict
+        Python and library versions.
+    figures : tuple of str
+        File names of the figures written (empty without ``out``).
+    """
+
+    #: The scenario's name as ``run.py`` spells it.
+    name = "scenario"
+
+    parameters: dict
+    wall_seconds: float = math.nan
+    versions: dict = field(default_factory=versions)
+    figures: tuple = ()
+
+    def to_dict(self) -> dict:
+        return {"scenario": self.name, **super().to_dict()}
+
+    def summary(self) -> str:
+        lines = [f"{self.name}: {self.wall_seconds:.1f} s"]
+        for key, value in self.to_dict().items():
+            if key in ("scenario", "parameters", "versions", "figures", "wall_seconds", "runs",
+                       "grid"):
+                continue
+            if isinstance(value, (int, float, str, bool)) or value is None:
+                lines.append(f"  {key}: {value}")
+        return "\n".join(lines)
+
+    def write_summary(self, out) -> None:
+        """Write ``summary.json`` into ``out`` (atomically)."""
+        write_json(Path(out) / "summary.json", self.to_dict())
+
+
+class Timer:
+    """Wall time since construction (``elapsed``)."""
+
+    def __init__(self):
+        self.start = time.perf_counter()
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (figures are files here, never windows)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: Path) -> str:
+    """Write ``fig`` as a PNG to ``path`` atomically, close it, return the file name."""
+    with atomic_write(path, "wb") as handle:
+        fig.savefig(handle, format="png", dpi=120, bbox_inches="tight")
+    pyplot().close(fig)
+    return path.name
+
+
+def check_sizes(steps=None, seeds=None, *, min_steps: int = 1) -> None:
+    """``steps >= min_steps`` and ``seeds >= 1``, or a ValueError naming the flag."""
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
+                              or steps < min_steps):
+        raise ValueError(f"steps: expected an integer >= {min_steps}, got {steps!r}")
+    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
+        raise ValueError(f"seeds: expected an integer >= 1, got {seeds!r}")
+
+
+def run_model(params: dict, steps: int, seed, progress: bool = False):
+    """Build and run one model; return ``(model, divergence)`` (None, or step and message)."""
+    model = FarmerModel(**params, rng=seed)
+    try:
+        model.run(steps, progress=progress)
+    except MarketDivergence as exc:
+        return model, {"step": exc.step, "message": str(exc)}
+    return model, None
+
+
+def bar(total: int, quiet: bool, desc: str):
+    """A progress bar counting runs (None when quiet)."""
+    return progress_bar(total, not quiet, desc=desc, unit="run", leave=False)
+
+
+def fmt(x, se=None, digits=3) -> str:
+    """``x`` (and ``± se``) to ``digits`` significant digits; "n/a" for a missing number."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    text = f"{x:.{digits}g}"
+    if se is not None and isinstance(se, float) and math.isfinite(se):
+        text += f" ± {se:.2g}"
+    return text
+
+
+def spawn(seed: int, n: int):
+    """``n`` independent ``(model_rng, analysis_rng)`` pairs from one root seed.
+
+    ``numpy.random.SeedSequence(seed).spawn(n)``, each child split once more into a stream for
+    the model and one for its analysis (bootstraps), so that a run's numbers do not depend on
+    the other runs, on their order, or on arithmetic on seeds.
+    """
+    import numpy as np
+
+    pairs = []
+    for child in np.random.SeedSequence(seed).spawn(n):
+        model_ss, analysis_ss = child.spawn(2)
+        pairs.append((np.random.default_rng(model_ss), np.random.default_rng(analysis_ss)))
+    return pairs

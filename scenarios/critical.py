@@ -1,0 +1,347 @@
+"""Figures 2 to 4: the paper's critical population, its tails, correlations and lambda_1.
+
+Paper section 2.5 (``docs/model.md``, "Critical point"): 5000 value investors and 5000 trend
+followers, ``c = 0.08``, ``p = 0.01``, lags uniform on 1..100. Each seed is an independent run
+with its own lag draw, so spreads between runs include the spread between lag draws.
+
+Per run this measures: the stylized facts of the returns (tails at one fixed ``k`` for every
+run, autocorrelations of ``r`` and ``|r|``, the decay of the volatility autocorrelation),
+the lag-1 return autocorrelation with a HAC error, ``delta_1(tau)`` and its exponent
+``beta_1`` below and past three correlation times ``1/|lambda_1|``, the exponent that short
+memory predicts on that same window from the fitted exponential decay of the volatility
+autocorrelation, the largest Lyapunov exponent of the run's population, and the ADF statistic
+of the mispricing.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.correlations import autocorrelation, cumulative_variance
+from analysis.inference import lag1_autocorrelation, short_memory_beta
+from analysis.stationarity import adf_test
+from analysis.stylized import stylized_facts
+from market.io import return_statistics, write_frame
+from market.lyapunov import largest_lyapunov
+
+from .common import (
+    ScenarioResult,
+    Timer,
+    bar,
+    check_sizes,
+    mean_and_stderr,
+    pyplot,
+    run_model,
+    save_figure,
+    spawn,
+)
+
+__all__ = ["CRITICAL", "CriticalScenario", "critical", "VOL_LAGS", "BOOTSTRAP", "MIN_STEPS"]
+
+#: The paper's critical population (section 2.5, figures 2 to 4).
+CRITICAL = dict(value_investors=5000, trend_followers=5000, capital=0.08, activity=0.01,
+                lag=(1, 100), liquidity=1.0, value_noise=0.1)
+
+#: Lags at which the volatility autocorrelation is tabulated and its decay fitted (the fit
+#: uses every lag up to the first that falls inside the band).
+VOL_LAGS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000)
+
+#: Block-bootstrap replicates for the error of beta_1 on long windows.
+BOOTSTRAP = 100
+
+#: Shortest run: below it the stylized facts and delta_1 have too few points to fit.
+MIN_STEPS = 10_000
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class CriticalScenario(ScenarioResult):
+    """Independent runs of the critical population and the means over them.
+
+    Every ``*_mean`` / ``*_se`` pair is the mean over runs and the standard error between runs
+    (:func:`analysis.inference.mean_and_stderr`); None where not measured.
+
+    Attributes
+    ----------
+    steps, seed : int
+        Steps per run, root seed of the spawned generators.
+    runs : list of dict
+        Everything measured per run.
+    tail_k : int
+        The one ``k`` of the Hill estimator used in every run and both tails.
+    tail_runs : list of dict
+        Upper and lower tail index with errors, per run.
+    tail_upper_mean, tail_upper_se, tail_lower_mean, tail_lower_se : float
+    tail_share_in_range : float
+        Share of the (run, tail) estimates inside [2, 4].
+    acf_lag1_mean, acf_lag1_se : float
+        Lag-1 return autocorrelation: mean and between-run error.
+    acf_lag1_hac_se : list of float
+        Each run's own HAC error of its lag-1 autocorrelation.
+    iid_band : float
+        ``1.96 / sqrt(steps)``, the band that assumes independent data (for comparison).
+    vol_acf_lag1_mean, vol_acf_lag1_se : float
+    volatility_clustering : list of bool
+    vol_decay : list of str
+    vol_fit_max_lag : list of int
+    vol_exp_rate_mean, vol_exp_rate_se : float
+        Fitted exponential decay rate of the volatility autocorrelation.
+    beta_1_mean, beta_1_se : float
+        ``beta_1`` on the short window :attr:`beta_1_range`.
+    beta_1_long_mean, beta_1_long_se : float or None
+        ``beta_1`` past three correlation times, on :attr:`beta_1_long_range`.
+    beta_1_short_memory_mean, beta_1_short_memory_se : float or None
+        What short memory (the fitted exponential volatility decay) predicts on that window.
+    lyapunov_mean, lyapunov_se : float
+        ``lambda_1`` per step: mean over runs, between-run error (includes lag draws).
+    lyapunov_within_se : list of float
+        Each run's batch-means error.
+    mispricing_adf : list of float
+    adf_critical_5pct : float
+    """
+
+    name = "critical"
+
+    steps: int
+    seed: int
+    runs: list
+    diverged_runs: int
+    tail_k: int | None
+    tail_runs: list
+    tail_upper_mean: float
+    tail_upper_se: float
+    tail_lower_mean: float
+    tail_lower_se: float
+    tail_share_in_range: float
+    acf_lag1_mean: float
+    acf_lag1_se: float
+    acf_lag1_hac_se: list
+    iid_band: float
+    vol_acf_lag1_mean: float
+    vol_acf_lag1_se: float
+    volatility_clustering: list
+    vol_decay: list
+    vol_fit_max_lag: list
+    vol_exp_rate_mean: float
+    vol_exp_rate_se: float
+    beta_1_mean: float
+    beta_1_se: float
+    beta_1_range: list | None
+    beta_1_long_mean: float | None
+    beta_1_long_se: float | None
+    beta_1_long_bootstrap_se: list
+    beta_1_long_range: list | None
+    beta_1_short_memory_mean: float | None
+    beta_1_short_memory_se: float | None
+    lyapunov_mean: float
+    lyapunov_se: float
+    lyapunov_within_se: list
+    mispricing_adf: list
+    adf_critical_5pct: float
+
+    @property
+    def measured_runs(self) -> list:
+        return [x for x in self.runs if "stylized" in x]
+
+
+def _taus(n: int) -> np.ndarray:
+    """About 50 log-spaced window lengths from 1 to min(10^5, n/100)."""
+    hi = max(2, min(100_000, n // 100))
+    return np.unique(np.round(np.logspace(0, math.log10(hi), 50)).astype(np.int64))
+
+
+def _measure(model, analysis_rng, lyapunov_steps: int) -> tuple[dict, tuple]:
+    """Everything measured on one run, and what the figures of the first run need."""
+    series = model.datacollector.model_vars  # views: no copy of the columns
+    r = series["ret"]
+    vol_lags = tuple(x for x in VOL_LAGS if x < r.size // 10)
+    # One rule for k in every run and both tails: the double bootstrap's premise (k2 < k1)
+    # fails on some of these clustered tails, and averaging estimates made with different
+    # rules would mix estimators.
+    tail_k = max(10, math.isqrt(r.size // 2))
+    facts = stylized_facts(r, rng=analysis_rng, vol_lags=vol_lags, tail_k=tail_k)
+    acf1, acf1_hac = lag1_autocorrelation(r)
+    taus = _taus(r.size)
+    delta = cumulative_variance(r, q=1.0, taus=taus)
+    fit = delta.fit(tau_range=(10, max(11, min(1000, r.size // 100))))
+    lyap = largest_lyapunov(model.population, steps=lyapunov_steps, rng=analysis_rng)
+    # Past a few correlation times 1/|lambda_1| the increments of the cumulative |r|
+    # decorrelate and delta_1 falls towards 1/tau if the memory is short. The OLS error
+    # ignores that neighbouring delta_1 are dependent: the block bootstrap's is reported.
+    long_lo = max(1000, math.ceil(3 / abs(lyap.exponent))) if lyap.exponent < 0 else 1000
+    long_hi = min(100_000, r.size // 100)
+    fit_long, predicted = None, None
+    if long_hi >= 3 * long_lo:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # block length capped
+            fit_long = delta.fit(tau_range=(long_lo, long_hi), bootstrap=BOOTSTRAP,
+                                 rng=analysis_rng)
+        if facts.vol_decay == "exponential" and facts.vol_exp_rate > 0:
+            predicted = short_memory_beta(taus, facts.vol_exp_rate, facts.vol_exp_prefactor,
+                                          fit_long.tau_range)
+    m = series["mispricing"]
+    adf = adf_test(m[:: max(1, m.size // 20000)])
+    row = {"stylized": facts.to_dict(), "tail_k": tail_k,
+           "acf_lag1": acf1, "acf_lag1_hac_se": acf1_hac,
+           "beta_1": fit.beta, "beta_1_stderr": fit.stderr, "beta_1_range": list(fit.tau_range),
+           "beta_1_long": None if fit_long is None else fit_long.beta,
+           "beta_1_long_bootstrap_se": None if fit_long is None else fit_long.bootstrap_stderr,
+           "beta_1_long_range": None if fit_long is None else list(fit_long.tau_range),
+           "beta_1_short_memory": predicted,
+           "lyapunov": lyap.exponent, "lyapunov_stderr": lyap.stderr,
+           "mispricing_adf": adf.statistic, "adf_critical_5pct": adf.critical_values["5%"]}
+    return row, (facts, delta, fit, fit_long, lyap)
+
+
+def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
+             lyapunov_steps: int = 1_000_000, quiet: bool = False,
+             **overrides) -> CriticalScenario:
+    """Run ``seeds`` independent critical markets and measure each (module docstring)."""
+    check_sizes(steps, seeds, min_steps=MIN_STEPS)
+    check_sizes(lyapunov_steps)
+    timer = Timer()
+    params = {**CRITICAL, **overrides}
+    runs, first = [], None
+    progress = bar(seeds, quiet, "critical")
+    for j, (model_rng, analysis_rng) in enumerate(spawn(seed, seeds)):
+        model, diverged = run_model(params, steps, model_rng)
+        r = model.datacollector.model_vars["ret"]
+        row = {"spawn_index": j, "steps": int(r.size), "diverged": diverged,
+               "returns": return_statistics(r)}
+        if diverged is None:
+            measured, extra = _measure(model, analysis_rng, lyapunov_steps)
+            row.update(measured)
+            if first is None:
+                first = (model.results(), model.population, *extra)
+        runs.append(row)
+        if progress is not None:
+            progress.update(1)
+    if progress is not None:
+        progress.close()
+    result = _aggregate(params, steps, seed, runs)
+    if out is not None and first is not None:
+        result = _with_figures(result, Path(out), first)
+    result = _replace_time(result, timer)
+    if out is not None:
+        result.write_summary(out)
+    return result
+
+
+def _replace_time(result, timer):
+    from dataclasses import replace
+
+    return replace(result, wall_seconds=timer.elapsed)
+
+
+def _aggregate(params, steps, seed, runs) -> CriticalScenario:
+    ok = [x for x in runs if "stylized" in x]
+
+    def over(values):
+        m = mean_and_stderr(values)
+        return m.mean, m.stderr
+
+    def facts(key):
+        return [x["stylized"][key] for x in ok]
+
+    tail_runs = [{"spawn_index": x["spawn_index"], "k": x["tail_k"],
+                  "upper": x["stylized"]["tail_upper"],
+                  "upper_stderr": x["stylized"]["tail_upper_stderr"],
+                  "lower": x["stylized"]["tail_lower"],
+                  "lower_stderr": x["stylized"]["tail_lower_stderr"]} for x in ok]
+    flat = [t for x in tail_runs for t in (x["upper"], x["lower"])
+            if t is not None and math.isfinite(t)]
+    share = sum(2 <= t <= 4 for t in flat) / len(flat) if flat else math.nan
+    longs = [x for x in ok if x["beta_1_long"] is not None]
+    bl, bl_se = over([x["beta_1_long"] for x in longs]) if longs else (None, None)
+    if longs and len(longs) == 1:
+        bl_se = longs[0]["beta_1_long_bootstrap_se"]  # one run: its own block-bootstrap error
+    predicted = [x["beta_1_short_memory"] for x in longs if x["beta_1_short_memory"] is not None]
+    pm, pm_se = over(predicted) if predicted else (None, None)
+    tu, tu_se = over(facts("tail_upper"))
+    tl, tl_se = over(facts("tail_lower"))
+    am, am_se = over([x["acf_lag1"] for x in ok])
+    va, va_se = over([x["stylized"]["vol_acf"][0] for x in ok])
+    rate, rate_se = over(facts("vol_exp_rate"))
+    bm, bm_se = over([x["beta_1"] for x in ok])
+    lm, lm_se = over([x["lyapunov"] for x in ok])
+    return CriticalScenario(
+        parameters=params, steps=steps, seed=seed, runs=runs,
+        diverged_runs=sum(x["diverged"] is not None for x in runs),
+        tail_k=ok[0]["tail_k"] if ok else None, tail_runs=tail_runs,
+        tail_upper_mean=tu, tail_upper_se=tu_se, tail_lower_mean=tl, tail_lower_se=tl_se,
+        tail_share_in_range=share,
+        acf_lag1_mean=am, acf_lag1_se=am_se,
+        acf_lag1_hac_se=[x["acf_lag1_hac_se"] for x in ok],
+        iid_band=1.96 / math.sqrt(steps),
+        vol_acf_lag1_mean=va, vol_acf_lag1_se=va_se,
+        volatility_clustering=facts("volatility_clustering"), vol_decay=facts("vol_decay"),
+        vol_fit_max_lag=facts("vol_fit_max_lag"),
+        vol_exp_rate_mean=rate, vol_exp_rate_se=rate_se,
+        beta_1_mean=bm, beta_1_se=bm_se, beta_1_range=ok[0]["beta_1_range"] if ok else None,
+        beta_1_long_mean=bl, beta_1_long_se=bl_se,
+        beta_1_long_bootstrap_se=[x["beta_1_long_bootstrap_se"] for x in longs],
+        beta_1_long_range=longs[0]["beta_1_long_range"] if longs else None,
+        beta_1_short_memory_mean=pm, beta_1_short_memory_se=pm_se,
+        lyapunov_mean=lm, lyapunov_se=lm_se,
+        lyapunov_within_se=[x["lyapunov_stderr"] for x in ok],
+        mispricing_adf=[x["mispricing_adf"] for x in ok],
+        adf_critical_5pct=ok[0]["adf_critical_5pct"] if ok else math.nan,
+    )
+
+
+def _with_figures(result: CriticalScenario, out: Path, first) -> CriticalScenario:
+    from dataclasses import replace
+
+    frame, population, facts, delta, fit, fit_long, lyap = first
+    params = result.parameters
+    plt = pyplot()
+    title = (f"N_v = N_tf = {params['value_investors']}, c = {params['capital']:g}, "
+             f"p = {params['activity']:g}, lags {params['lag']}, first run")
+    thin = frame.iloc[:: max(1, len(frame) // 20000)]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    axes[0].plot(thin.index, thin["price"], lw=0.6, label="log price p_n")
+    axes[0].plot(thin.index, thin["value"], lw=0.6, label="log value v_n")
+    axes[0].set_ylabel("log price / value")
+    axes[0].legend()
+    axes[1].plot(thin.index, thin["ret"], lw=0.4, color="k")
+    axes[1].set_ylabel("return r_n")
+    axes[1].set_xlabel("step n")
+    axes[0].set_title("Figure 2: critical point\n" + title)
+    figs = [save_figure(fig, out / "fig2_series.png")]
+    write_frame(out / "fig2_series.csv", thin[["price", "value", "ret"]])
+    r = frame["ret"].to_numpy()
+    acf_r = autocorrelation(r, nlags=200)
+    acf_a = autocorrelation(r, nlags=200, absolute=True)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    acf_r.plot(ax=axes[0])
+    axes[0].set_title("returns")
+    acf_a.plot(ax=axes[1])
+    axes[1].set_title("absolute returns (volatility)")
+    fig.suptitle("Figure 3: autocorrelation, " + title, fontsize=9)
+    figs.append(save_figure(fig, out / "fig3_acf.png"))
+    write_frame(out / "fig3_acf.csv", pd.DataFrame(
+        {"lag": acf_r.lags, "acf_returns": acf_r.acf, "acf_abs_returns": acf_a.acf,
+         "band": acf_r.band}).set_index("lag"))
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    shown = fit_long if fit_long is not None else fit
+    delta.plot(ax=ax, fit=shown)
+    err = shown.bootstrap_stderr if math.isfinite(shown.bootstrap_stderr) else shown.stderr
+    ax.set_title(f"Figure 4: delta_1(tau), beta_1 = {shown.beta:.3f} +- {err:.3f} on tau in "
+                 f"{shown.tau_range} (below: {fit.beta:.2f} on {fit.tau_range})\n" + title,
+                 fontsize=8)
+    figs.append(save_figure(fig, out / "fig4_delta.png"))
+    write_frame(out / "fig4_delta.csv",
+                pd.DataFrame({"tau": delta.tau, "delta_1": delta.delta}).set_index("tau"))
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    lyap.plot(ax=ax)
+    ax.set_title(f"Largest Lyapunov exponent: {lyap.exponent:.2e} +- {lyap.stderr:.1e}")
+    figs.append(save_figure(fig, out / "lyapunov_running.png"))
+    write_frame(out / "lyapunov_running.csv", pd.DataFrame(
+        {"step": lyap.running_steps, "running_exponent": lyap.running_exponent})
+        .set_index("step"))
+    return replace(result, figures=tuple(figs))

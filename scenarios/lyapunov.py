@@ -1,0 +1,176 @@
+"""The largest Lyapunov exponent against capital and activity, and the critical point.
+
+Paper section 2.5 (``docs/model.md``, "Both kinds"): the critical point is where the largest
+Lyapunov exponent of the random companion map crosses zero. The grid varies the common
+capital and the common activity around the paper's values for one draw of the lags; the
+zero crossings ``c*`` (at the paper's ``p``) and ``p*`` (at the paper's ``c``) are searched
+for ``lag_draws`` independent draws, and reported as the mean and the standard error between
+draws, which holds both the spread between lag draws and the noise within each search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from market.io import write_frame
+from market.lyapunov import critical_activity, critical_capital, largest_lyapunov
+from market.population import build_population
+
+from .common import (
+    ScenarioResult,
+    Timer,
+    bar,
+    check_sizes,
+    fmt,
+    mean_and_stderr,
+    pyplot,
+    save_figure,
+)
+from .critical import CRITICAL
+
+__all__ = ["LyapunovScenario", "lyapunov"]
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class LyapunovScenario(ScenarioResult):
+    """lambda_1 on a grid of capital and activity, and the zero crossings over lag draws.
+
+    Attributes
+    ----------
+    steps, seed : int
+    grid : list of dict
+        ``{"vary", "value", "exponent", "stderr"}`` per grid point.
+    critical_capital, critical_capital_stderr : float
+        Mean of ``c*`` over lag draws and its standard error between draws (with one draw:
+        that search's delta-method error).
+    critical_capital_draws : list of dict
+    critical_activity, critical_activity_stderr : float
+    critical_activity_draws : list of dict
+    search_errors : list of str
+        Searches that found no sign change inside the grid's range.
+    """
+
+    name = "lyapunov"
+
+    steps: int
+    seed: int
+    grid: list
+    critical_capital: float
+    critical_capital_stderr: float
+    critical_capital_draws: list
+    critical_activity: float
+    critical_activity_stderr: float
+    critical_activity_draws: list
+    search_errors: list
+
+
+def _across(found):
+    values = [f.value for f in found]
+    if len(values) >= 2:
+        m = mean_and_stderr(values)
+        return m.mean, m.stderr
+    return (values[0], found[0].stderr) if values else (float("nan"), float("nan"))
+
+
+def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
+             lag_draws: int = 3, quiet: bool = False, **overrides) -> LyapunovScenario:
+    """lambda_1 against capital and activity; ``c*`` and ``p*`` over ``lag_draws`` lag draws."""
+    check_sizes(steps)
+    check_sizes(seeds=points)
+    check_sizes(seeds=lag_draws)
+    timer = Timer()
+    params = {**CRITICAL, **overrides}
+    nv, nt = params["value_investors"], params["trend_followers"]
+    draw_seeds = np.random.SeedSequence(seed).spawn(lag_draws)
+
+    def lags_of(d):
+        return build_population(nv, nt, capital=params["capital"], activity=params["activity"],
+                                lag=params["lag"], liquidity=params["liquidity"],
+                                rng=np.random.default_rng(draw_seeds[d])).lag[nv:]
+
+    lags = lags_of(0)
+    caps = np.linspace(0.5 * params["capital"], 1.5 * params["capital"], points)
+    acts = np.linspace(0.5 * params["activity"], min(1.0, 1.5 * params["activity"]), points)
+    progress = bar(2 * points + 2 * lag_draws, quiet, "lyapunov")
+    rows, errors = [], []
+    grid_seed = int(np.random.default_rng(draw_seeds[0]).integers(2**63 - 1))
+    for kind, values in (("capital", caps), ("activity", acts)):
+        for x in values:
+            kw = dict(capital=params["capital"], activity=params["activity"])
+            kw[kind] = float(x)
+            pop = build_population(nv, nt, lag=lags.tolist(), liquidity=params["liquidity"],
+                                   **kw)
+            # Common random numbers along the grid: the same seed at every point.
+            res = largest_lyapunov(pop, steps=steps, rng=grid_seed)
+            rows.append({"vary": kind, "value": float(x), "exponent": res.exponent,
+                         "stderr": res.stderr})
+            if progress is not None:
+                progress.update(1)
+    found_c, found_p = [], []
+    for d in range(lag_draws):
+        draw = lags if d == 0 else lags_of(d)
+        search_rng = np.random.default_rng(draw_seeds[d].spawn(1)[0])
+        try:
+            found_c.append(critical_capital(nv, nt, params["activity"], draw.tolist(),
+                                            liquidity=params["liquidity"], steps=steps,
+                                            rng=search_rng,
+                                            bracket=(float(caps[0]), float(caps[-1]))))
+            found_p.append(critical_activity(nv, nt, params["capital"], draw.tolist(),
+                                             liquidity=params["liquidity"], steps=steps,
+                                             rng=search_rng,
+                                             bracket=(float(acts[0]), float(acts[-1]))))
+        except ValueError as exc:  # no sign change inside the grid's range
+            errors.append(str(exc))
+        if progress is not None:
+            progress.update(2)
+    if progress is not None:
+        progress.close()
+    c_mean, c_se = _across(found_c)
+    p_mean, p_se = _across(found_p)
+    result = LyapunovScenario(
+        parameters=params, steps=steps, seed=seed, grid=rows,
+        critical_capital=c_mean, critical_capital_stderr=c_se,
+        critical_capital_draws=[{"draw": d, "value": f.value, "stderr": f.stderr}
+                                for d, f in enumerate(found_c)],
+        critical_activity=p_mean, critical_activity_stderr=p_se,
+        critical_activity_draws=[{"draw": d, "value": f.value, "stderr": f.stderr}
+                                 for d, f in enumerate(found_p)],
+        search_errors=errors)
+    if out is not None:
+        result = replace(result, figures=_figures(Path(out), result, len(found_c)))
+    result = replace(result, wall_seconds=timer.elapsed)
+    if out is not None:
+        result.write_summary(out)
+    return result
+
+
+def _figures(out: Path, result: LyapunovScenario, draws: int) -> tuple:
+    params = result.parameters
+    table = pd.DataFrame(result.grid)
+    write_frame(out / "lyapunov_grid.csv", table.set_index(["vary", "value"]))
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, kind, crit, paper_val in (
+            (axes[0], "capital", (result.critical_capital, result.critical_capital_stderr),
+             params["capital"]),
+            (axes[1], "activity", (result.critical_activity, result.critical_activity_stderr),
+             params["activity"])):
+        t = table[table["vary"] == kind]
+        ax.errorbar(t["value"], t["exponent"], yerr=2 * t["stderr"], fmt="o-", ms=3,
+                    label="lambda_1 +- 2 se")
+        ax.axhline(0, color="0.5", lw=0.8)
+        if np.isfinite(crit[0]):
+            ax.axvline(crit[0], color="C3", ls="--",
+                       label=f"zero crossing {fmt(crit[0], crit[1], 4)} ({draws} lag draws)")
+        ax.axvline(paper_val, color="C2", ls=":", label=f"paper {paper_val:g}")
+        ax.set_xlabel(kind)
+        ax.set_ylabel("largest Lyapunov exponent")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Critical population N_v = N_tf = {params['value_investors']}, lags "
+                 f"{params['lag']}; {result.steps:,} steps per point, common random numbers",
+                 fontsize=9)
+    return (save_figure(fig, out / "lyapunov_vs_parameters.png"),)

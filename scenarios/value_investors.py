@@ -1,0 +1,137 @@
+"""Figure 1: the value-investor market, its simulated tail index against Kesten's ``mu``.
+
+Paper section 2.4 and figure 1 (``docs/model.md``): 1000 value investors, ``p = 9.5e-3``,
+``alpha = 0.1``. The alternative Hill plot of the simulated returns should show a plateau
+near 2, Kesten's exponent. Each seed is an independent run; the verdict uses the mean over
+seeds and the standard error between them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.kesten import kesten_exponent
+from analysis.tails import alternative_hill, ccdf, ccdf_plot, tail_index
+from market.io import return_statistics, write_frame
+
+from .common import (
+    ScenarioResult,
+    Timer,
+    bar,
+    check_sizes,
+    mean_and_stderr,
+    pyplot,
+    run_model,
+    save_figure,
+    spawn,
+)
+
+__all__ = ["VALUE_ONLY", "ValueInvestorsScenario", "value_investors"]
+
+#: The paper's value-investor-only market (section 2.4, figure 1).
+VALUE_ONLY = dict(value_investors=1000, trend_followers=0, capital=0.1, activity=9.5e-3,
+                  liquidity=1.0, value_noise=0.1)
+
+#: Fewer steps than this leave too few tail points for the Hill estimator's choice of k.
+MIN_STEPS = 10_000
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ValueInvestorsScenario(ScenarioResult):
+    """Tail indices of independent value-investor runs and Kesten's prediction.
+
+    Attributes
+    ----------
+    steps, seed : int
+        Steps per run; the root seed the runs' generators are spawned from.
+    kesten_mu : float
+        Kesten's exponent for these parameters.
+    runs : list of dict
+        Per run: spawn index, steps, divergence, tail index, its stderr, k and its method,
+        return statistics.
+    tail_index_mean, tail_index_se : float
+        Mean over runs and the standard error between runs.
+    """
+
+    name = "value-investors"
+
+    steps: int
+    seed: int
+    kesten_mu: float
+    runs: list
+    tail_index_mean: float
+    tail_index_se: float
+
+    @property
+    def seeds(self) -> int:
+        return len(self.runs)
+
+
+def value_investors(out=None, steps: int = 4_000_000, seeds: int = 4, seed: int = 2001,
+                    quiet: bool = False, **overrides) -> ValueInvestorsScenario:
+    """Run ``seeds`` independent markets of ``steps`` steps; estimate each run's tail index."""
+    check_sizes(steps, seeds, min_steps=MIN_STEPS)
+    timer = Timer()
+    params = {**VALUE_ONLY, **overrides}
+    mu = kesten_exponent(params["value_investors"], params["activity"],
+                         params["capital"] / params["liquidity"]).mu
+    runs, first = [], None
+    progress = bar(seeds, quiet, "value-investors")
+    for j, (model_rng, analysis_rng) in enumerate(spawn(seed, seeds)):
+        model, diverged = run_model(params, steps, model_rng)
+        r = model.datacollector.model_vars["ret"]  # a view: no copy of the other columns
+        est = tail_index(r, rng=analysis_rng)
+        runs.append({"spawn_index": j, "steps": int(r.size), "diverged": diverged,
+                     "tail_index": est.alpha, "stderr": est.stderr, "k": est.k,
+                     "k_method": est.method, "returns": return_statistics(r)})
+        if first is None:
+            first = (r, est)
+        if progress is not None:
+            progress.update(1)
+    if progress is not None:
+        progress.close()
+    tails = mean_and_stderr([x["tail_index"] for x in runs])
+    figures = () if out is None else _figures(Path(out), params, mu, *first)
+    result = ValueInvestorsScenario(
+        parameters=params, steps=steps, seed=seed, kesten_mu=float(mu), runs=runs,
+        tail_index_mean=tails.mean, tail_index_se=tails.stderr, figures=figures,
+        wall_seconds=timer.elapsed)
+    if out is not None:
+        result.write_summary(out)
+    return result
+
+
+def _figures(out: Path, params: dict, mu: float, r: np.ndarray, est) -> tuple:
+    plt = pyplot()
+    alt = alternative_hill(r)
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    alt.plot(ax=ax, reference=mu, reference_label=f"Kesten mu = {mu:.3f}")
+    ax.set_title(f"Alternative Hill plot, value investors only\n"
+                 f"N={params['value_investors']}, p={params['activity']:g}, "
+                 f"alpha={params['capital']:g}, {r.size:,} steps, first run")
+    figs = [save_figure(fig, out / "fig1_alternative_hill.png")]
+    write_frame(out / "fig1_alternative_hill.csv",
+                pd.DataFrame({"theta": alt.theta, "k": alt.k, "alpha": alt.alpha})
+                .set_index("theta"))
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    est.plot(ax=ax)
+    ax.axhline(mu, color="C3", ls="--", lw=1, label=f"Kesten mu = {mu:.3f}")
+    ax.legend()
+    ax.set_title(f"Hill plot, value investors only (k chosen: {est.k})")
+    figs.append(save_figure(fig, out / "hill_plot.png"))
+    write_frame(out / "hill_plot.csv",
+                pd.DataFrame({"k": est.hill.k, "alpha": est.hill.alpha}).set_index("k"))
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    ccdf_plot(r, tail_fit=est, ax=ax)
+    ax.set_title("Tail of |r|: empirical CCDF, fitted power law and a Gaussian")
+    figs.append(save_figure(fig, out / "tail_ccdf.png"))
+    values, prob = ccdf(r)
+    # Points evenly spaced on the log axis from the largest value down, as the figure draws.
+    pick = np.unique(np.round(np.geomspace(1, values.size, 2000)).astype(np.int64) - 1)
+    write_frame(out / "tail_ccdf.csv", pd.DataFrame(
+        {"abs_return": values[::-1][pick], "ccdf": prob[::-1][pick]}).set_index("abs_return"))
+    return tuple(figs)
