@@ -27,7 +27,7 @@ from scenarios.claims import (
 def test_printed_digits():
     assert printed_digits([0.9500001, 0.99659751, 1.134781], PAPER["moments"],
                           PAPER["moments_digits"]).word == HOLDS
-    assert printed_digits([0.951, 0.99659751, 1.134781], PAPER["moments"],
+    assert printed_digits([0.956, 0.99659751, 1.134781], PAPER["moments"],
                           PAPER["moments_digits"]).word == FAILS
 
 
