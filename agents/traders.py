@@ -1,36 +1,77 @@
-"""Traders as explicit Mesa agents: value investors and trend followers (paper section 2.3).
+"""Traders as thin Mesa agents over the trader book (paper section 2.3, ``docs/model.md``).
 
-Each trader has its own capital ``c_i >= 0`` and activity probability ``p_i`` in ``[0, 1]``;
-a trend follower also has its own integer lag ``theta_i >= 1``. The order rule is a pure method,
-:meth:`Trader.order_rule`, that reads a :class:`~agents.state.MarketState` and returns the order
-(``docs/model.md``, step 2)::
+Each trader has its own capital ``c_i >= 0`` and activity probability ``p_i`` in ``[0, 1]``,
+and, when its strategy looks back, an integer lag ``theta_i >= 1``. A trader object holds no
+numbers itself: its properties read and write its own row of the model's
+:class:`~agents.book.TraderBook` (validated on write: a bad value raises ``ValueError`` naming
+the parameter and leaves the book unchanged).
 
-    value investor:  omega_i = -c_i (r_n - eta_n)           (position-based value strategy)
-    trend follower:  omega_i =  c_i (r_n - r_{n - theta_i})  (position-based trend strategy)
+Membership is Mesa's: ``SomeTrader(model, ...)`` registers the trader in ``model.agents`` and
+appends its row to the book, so it trades from the model's next step; ``trader.remove()``
+takes it out of ``model.agents`` and retires its row (never drawn again, state kept).
 
-The model, not the trader, decides who is active; :meth:`Trader.fill` then books the filled
-order at the new price. A trader that is not active at a step is not touched at all: its
-:attr:`active` and :attr:`order` read "inactive, 0" by comparing the step it last traded with
-the model's step counter.
+Strategies
+----------
+The order rule is a pure method, :meth:`Trader.order_rule`, that reads a
+:class:`~agents.state.MarketState` and returns the order for the step ``n -> n+1``.
 
-To write a new strategy, subclass :class:`Trader` and override :meth:`order_rule` (it must not
-change any state); the agent engine calls it for every active trader. The compiled engine knows
-only the two built-in rules and refuses models with other trader classes.
+*Linear position strategies* (:class:`LinearTrader`) order a fixed linear combination of the
+last return, the last value increment and the return at the trader's lag, times its capital::
+
+    omega_i = c_i (a_r r_n + a_eta eta_n + a_lag r_{n - theta_i})     (r_k = 0 for k < 1)
+
+with the class's ``coefficients = (a_r, a_eta, a_lag)``. Named members:
+
+=====================  ===================  ==========================================
+class                  (a_r, a_eta, a_lag)  rule
+=====================  ===================  ==========================================
+:class:`ValueInvestor`  (-1, +1, 0)         ``-c_i (r_n - eta_n)``
+:class:`TrendFollower`  (+1, 0, -1)         ``c_i (r_n - r_{n-theta_i})``
+:class:`Contrarian`     (-1, 0, +1)         ``-c_i (r_n - r_{n-theta_i})``
+=====================  ===================  ==========================================
+
+Both engines run every linear strategy. To declare a new one, subclass :class:`LinearTrader`
+and set the class attributes ``coefficients`` (and ``kind``, a label)::
+
+    class HalfChartist(LinearTrader):
+        kind = "half-chartist"
+        coefficients = (0.5, 0.0, -0.5)
+
+A class whose ``a_lag`` is not 0 takes a ``lag`` argument; the others take none. The
+arithmetic is done in the order written above (``a_r r + a_eta eta``, then ``+ a_lag r_lag``
+when ``a_lag != 0``, then times ``c_i``), identically by both engines, so that they agree to
+the bit.
+
+*Any other strategy*: subclass :class:`Trader` (or a linear class) and define
+``order_rule`` in the class body. Such a class runs on the agent engine only (the compiled
+engine refuses a market that holds one, naming the class).
 """
 
 from __future__ import annotations
 
+import gc
+import itertools
 import math
 import numbers
+import weakref
 
 import mesa
+import numpy as np
+from mesa.agent import AgentSet
 
+from .book import (
+    ACTIVATIONS, CAPITAL, CASH, HOLDINGS, LAG, LAST_ACTIVE_STEP, LAST_ORDER, TraderBook,
+)
 from .state import MarketState
 
-__all__ = ["Trader", "ValueInvestor", "TrendFollower"]
+__all__ = [
+    "Trader", "LinearTrader", "ValueInvestor", "TrendFollower", "Contrarian",
+    "check_capital", "check_activity", "check_lag",
+]
 
 
-def _check_capital(value) -> float:
+def check_capital(value) -> float:
+    """``c_i``: a finite number >= 0."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
         math.isfinite(value) and value >= 0
     ):
@@ -38,25 +79,87 @@ def _check_capital(value) -> float:
     return float(value)
 
 
-def _check_activity(value) -> float:
+def check_activity(value) -> float:
+    """``p_i``: a probability in [0, 1]."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (0 <= value <= 1):
         raise ValueError(f"activity: expected an activity probability in [0, 1], got {value!r}")
     return float(value)
 
 
-def _check_lag(value) -> int:
+def check_lag(value) -> int:
+    """``theta_i``: an integer >= 1."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise ValueError(f"lag: expected an integer >= 1, got {value!r}")
     return int(value)
 
 
+def _check_real(name: str, value, finite: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or (
+        finite and not math.isfinite(value)
+    ):
+        what = "a finite number" if finite else "a number"
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
+    return float(value)
+
+
+def _check_count(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+        raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def _vector(name: str, value, n: int, check, lo: float, hi: float, what: str) -> np.ndarray:
+    """A scalar (checked once) or a length-``n`` sequence (checked vectorised) as floats."""
+    if np.ndim(value) == 0:
+        return np.full(n, check(value.item() if isinstance(value, np.ndarray) else value))
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {what} or one per trader, got {value!r}") from None
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected one value per trader ({n}), got shape {arr.shape}")
+    bad = ~np.isfinite(arr) | (arr < lo) | (arr > hi)
+    if name == "lag":
+        bad |= arr != np.round(arr)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name}: expected {what}, got {float(arr[i])!r} (trader {i})")
+    return arr.copy()
+
+
+def _register_many(model, cls: type, agents: list) -> None:
+    """Add many agents of one class to Mesa's registry at once.
+
+    Does what ``mesa.Model.register_agent`` does for each agent, in bulk: the strong registry
+    and the two weak agent sets (all agents, agents of this type). The weak sets get plain
+    weak references (one shared per agent) rather than one with a callback per set: an agent
+    in the registry is alive, and :meth:`Trader.remove` takes it out of both sets explicitly.
+    Falls back to one ``register_agent`` call per agent if Mesa's layout is not the expected.
+    """
+    try:
+        registry = model._agents
+        by_type = model._agents_by_type
+        everyone = model._all_agents._agents.data
+    except AttributeError:
+        for agent in agents:
+            model.register_agent(agent)
+        return
+    registry.update(dict.fromkeys(agents))
+    refs = dict.fromkeys(map(weakref.ref, agents))
+    everyone.update(refs)
+    own = by_type.get(cls)
+    if own is None:
+        by_type[cls] = own = AgentSet([], random=model.random)
+    own._agents.data.update(refs)
+
+
 class Trader(mesa.Agent):
-    """A trader with its own capital and activity probability.
+    """A trader with its own capital and activity probability, stored in the model's book.
 
     Parameters
     ----------
-    model : market.FarmerModel
-        The market this trader belongs to.
+    model : mesa.Model
+        The market this trader joins (any Mesa model; :class:`market.FarmerModel` trades it).
     capital : float
         ``c_i >= 0``.
     activity : float
@@ -65,7 +168,7 @@ class Trader(mesa.Agent):
     Attributes
     ----------
     index : int
-        Position in the model's trader list (value investors first); set by the model.
+        The trader's row in the book (creation order within the model).
     holdings : float
         Position: the sum of all filled orders.
     cash : float
@@ -74,71 +177,203 @@ class Trader(mesa.Agent):
         ``exp``); it is bookkeeping and does not feed back into the dynamics.
     activations : int
         Number of steps at which the trader was active.
+    last_order : float
+        The last order it placed (whenever that was).
+    last_active_step : int
+        The step at which it last traded (0: never).
     """
 
+    __slots__ = ("_book", "_row")
     kind = "trader"
+    pos = None  # Mesa's spaces set it per agent; traders live in no space
 
     def __init__(self, model, capital: float, activity: float):
-        super().__init__(model)
-        self.index = -1
-        self._capital = _check_capital(capital)
-        self._activity = _check_activity(activity)
-        self.holdings = 0.0
-        self.cash = 0.0
-        self.activations = 0
-        self.last_order = 0.0
-        self.last_active_step = 0  # the step at which this trader last traded (0: never)
+        self._join(model, check_capital(capital), check_activity(activity), 0)
 
-    # Parameters are validated on assignment and tell the model its cached arrays are stale.
+    def _join(self, model, capital: float, activity: float, lag: int) -> None:
+        book = TraderBook.of(model)
+        uid = next(mesa.Agent._ids[model])
+        self._book = book
+        self._row = book.add_rows(type(self), capital, activity, lag, [uid])
+        book.agents.append(self)
+        model.register_agent(self)
+
+    # ------------------------------------------------------------------ creation in bulk
+    @classmethod
+    def compiled_coefficients(cls):
+        """``(a_r, a_eta, a_lag)`` if the compiled engine can run this class, else None."""
+        return None
+
+    @classmethod
+    def has_lag(cls) -> bool:
+        """Whether traders of this class take a ``lag``."""
+        return False
+
+    @classmethod
+    def create_many(cls, model, n: int, capital, activity, lag=None) -> list:
+        """Create ``n`` traders of this class at once; return them in row order.
+
+        ``capital``, ``activity`` and ``lag`` are each a scalar or one value per trader. The
+        values are validated vectorised (a bad one raises ``ValueError`` naming the parameter
+        and the trader, and creates nothing), the rows are filled in one go and the agents are
+        registered with Mesa in bulk. The result is what ``n`` calls of the constructor give.
+        A class that defines its own ``__init__`` is built by calling it ``n`` times.
+        """
+        n = _check_count("n", n)
+        cap = _vector("capital", capital, n, check_capital, 0.0, math.inf, "a finite capital >= 0")
+        act = _vector("activity", activity, n, check_activity, 0.0, 1.0,
+                      "an activity probability in [0, 1]")
+        if cls.has_lag():
+            if lag is None:
+                raise ValueError(f"lag: {cls.__name__} needs a lag (an integer >= 1)")
+            lags = _vector("lag", lag, n, check_lag, 1.0, math.inf, "an integer >= 1")
+        elif lag is not None:
+            raise ValueError(f"lag: {cls.__name__} takes no lag, got {lag!r}")
+        else:
+            lags = np.zeros(n)
+        if cls.__init__ not in (Trader.__init__, LinearTrader.__init__):
+            extra = (lags.astype(np.int64).tolist(),) if cls.has_lag() else ()
+            return [cls(model, *args) for args in zip(cap.tolist(), act.tolist(), *extra)]
+        book = TraderBook.of(model)
+        uids = np.fromiter(itertools.islice(mesa.Agent._ids[model], n), np.int64, count=n)
+        first = book.add_rows(cls, cap, act, lags, uids)
+        new = object.__new__
+        paused = gc.isenabled()
+        gc.disable()  # a million new objects would otherwise trigger many full collections
+        try:
+            agents = [new(cls) for _ in range(n)]
+            for agent, row in zip(agents, range(first, first + n)):
+                agent._book = book
+                agent._row = row
+            book.agents.extend(agents)
+            _register_many(model, cls, agents)
+        finally:
+            if paused:
+                gc.enable()
+        return agents
+
+    @classmethod
+    def create_agents(cls, model, n: int, *args, **kwargs) -> AgentSet:
+        """Mesa's ``Agent.create_agents``, done by :meth:`create_many`; returns an AgentSet."""
+        return AgentSet(cls.create_many(model, n, *args, **kwargs), random=model.random)
+
+    # ------------------------------------------------------------------ Mesa's view
+    @property
+    def model(self):
+        """The model this trader belongs to."""
+        return self._book.model
+
+    @property
+    def unique_id(self) -> int:
+        """Mesa's unique id (given in creation order, shared with the model's other agents)."""
+        return int(self._book.uid[self._row])
+
+    @property
+    def index(self) -> int:
+        """The trader's row in the book: rows are in creation order and never reused."""
+        return self._row
+
+    @property
+    def removed(self) -> bool:
+        """Whether the trader has left the market (:meth:`remove`)."""
+        return not self._book.alive[self._row]
+
+    def remove(self) -> None:
+        """Leave the market from the next step on; the booked state stays readable."""
+        super().remove()
+        self._book.retire(self._row)
+
+    # ------------------------------------------------------------------ parameters
     @property
     def capital(self) -> float:
         """``c_i``; may be changed between steps (validated)."""
-        return self._capital
+        return self._book.rec.item(self._row, CAPITAL)
 
     @capital.setter
     def capital(self, value):
-        self._capital = _check_capital(value)
-        self._changed()
+        self._book.set_parameter(self._row, CAPITAL, check_capital(value))
 
     @property
     def activity(self) -> float:
         """``p_i``; may be changed between steps (validated)."""
-        return self._activity
+        return self._book.activity.item(self._row)
 
     @activity.setter
     def activity(self, value):
-        self._activity = _check_activity(value)
-        self._changed()
+        self._book.set_activity(self._row, check_activity(value))
 
-    def _changed(self):
-        notify = getattr(self.model, "_parameters_changed", None)
-        if notify is not None:
-            notify()
+    # ------------------------------------------------------------------ ledger
+    @property
+    def holdings(self) -> float:
+        return self._book.rec.item(self._row, HOLDINGS)
+
+    @holdings.setter
+    def holdings(self, value):
+        self._book.rec[self._row, HOLDINGS] = _check_real("holdings", value, finite=True)
+
+    @property
+    def cash(self) -> float:
+        return self._book.rec.item(self._row, CASH)
+
+    @cash.setter
+    def cash(self, value):
+        self._book.rec[self._row, CASH] = _check_real("cash", value, finite=False)
+
+    @property
+    def last_order(self) -> float:
+        return self._book.rec.item(self._row, LAST_ORDER)
+
+    @last_order.setter
+    def last_order(self, value):
+        self._book.rec[self._row, LAST_ORDER] = _check_real("last_order", value, finite=True)
+
+    @property
+    def activations(self) -> int:
+        return int(self._book.rec.item(self._row, ACTIVATIONS))
+
+    @activations.setter
+    def activations(self, value):
+        self._book.rec[self._row, ACTIVATIONS] = _check_count("activations", value)
+
+    @property
+    def last_active_step(self) -> int:
+        return int(self._book.rec.item(self._row, LAST_ACTIVE_STEP))
+
+    @last_active_step.setter
+    def last_active_step(self, value):
+        self._book.rec[self._row, LAST_ACTIVE_STEP] = _check_count("last_active_step", value)
 
     @property
     def active(self) -> bool:
         """Whether the trader was active at the model's last step."""
-        return self.last_active_step == self.model.steps and self.model.steps > 0
+        steps = self.model.steps
+        return self.last_active_step == steps and steps > 0
 
     @property
     def order(self) -> float:
         """The order placed at the model's last step (0.0 when inactive)."""
         return self.last_order if self.active else 0.0
 
+    # ------------------------------------------------------------------ trading
     def order_rule(self, state: MarketState) -> float:
         """Return the order for the step ``n -> n+1`` given the state at time ``n`` (pure)."""
         raise NotImplementedError
 
     def fill(self, order: float, price: float, step: int) -> None:
-        """Book ``order`` filled at the (level) price ``price`` at step ``step``."""
-        self.holdings += order
-        self.cash -= order * price
-        self.activations += 1
-        self.last_order = order
-        self.last_active_step = step
+        """Book ``order`` filled at the (level) price ``price`` at step ``step``.
+
+        The same operations as :meth:`agents.book.TraderBook.fill_rows`, which the engines use.
+        """
+        rec = self._book.rec
+        row = self._row
+        rec[row, HOLDINGS] += order
+        rec[row, CASH] -= order * price
+        rec[row, LAST_ORDER] = order
+        rec[row, ACTIVATIONS] += 1.0
+        rec[row, LAST_ACTIVE_STEP] = step
 
     def _describe(self) -> str:
-        return f"capital={self._capital:g}, activity={self._activity:g}"
+        return f"capital={self.capital:g}, activity={self.activity:g}"
 
     def __repr__(self):
         return (
@@ -147,16 +382,109 @@ class Trader(mesa.Agent):
         )
 
 
-class ValueInvestor(Trader):
-    """Position-based value investor: ``omega_i = -c_i (r_n - eta_n) = -c_i Delta m_n``."""
+def _check_coefficients(cls: type) -> tuple:
+    value = cls.__dict__.get("coefficients", cls.coefficients)
+    try:
+        coefficients = tuple(value)
+    except TypeError:
+        coefficients = ()
+    if len(coefficients) != 3 or not all(
+        isinstance(a, numbers.Real) and not isinstance(a, bool) and math.isfinite(a)
+        for a in coefficients
+    ):
+        raise ValueError(
+            f"coefficients: {cls.__name__} needs three finite numbers (on r_n, eta_n and "
+            f"r_(n-lag)), got {value!r}"
+        )
+    return tuple(float(a) for a in coefficients)
 
-    kind = "value"
+
+class LinearTrader(Trader):
+    """A linear position strategy: ``omega_i = c_i (a_r r_n + a_eta eta_n + a_lag r_{n-theta_i})``.
+
+    Subclasses set ``coefficients = (a_r, a_eta, a_lag)`` (checked when the class is
+    defined) and ``kind``. See the module docstring.
+
+    Parameters
+    ----------
+    model, capital, activity
+        As for :class:`Trader`.
+    lag : int, optional
+        ``theta_i >= 1``; required when ``a_lag != 0``, refused otherwise.
+    """
+
+    __slots__ = ()
+    kind = "linear"
+    coefficients = (0.0, 0.0, 0.0)
+    #: Whether the compiled engine runs this class (False once a class defines order_rule).
+    compiled_rule = True
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        cls.coefficients = _check_coefficients(cls)
+        if "order_rule" in cls.__dict__:
+            cls.compiled_rule = False
+
+    def __init__(self, model, capital: float, activity: float, lag: int | None = None):
+        capital = check_capital(capital)
+        activity = check_activity(activity)
+        if self.has_lag():
+            if lag is None:
+                raise ValueError(f"lag: {type(self).__name__} needs a lag (an integer >= 1)")
+            lag = check_lag(lag)
+        elif lag is not None:
+            raise ValueError(f"lag: {type(self).__name__} takes no lag, got {lag!r}")
+        else:
+            lag = 0
+        self._join(model, capital, activity, lag)
+
+    @classmethod
+    def compiled_coefficients(cls):
+        return cls.coefficients if cls.compiled_rule else None
+
+    @classmethod
+    def has_lag(cls) -> bool:
+        return cls.coefficients[2] != 0.0
+
+    @property
+    def lag(self) -> int:
+        """``theta_i``; may be changed between steps (validated)."""
+        if not self.has_lag():
+            raise AttributeError(f"{type(self).__name__} has no lag")
+        return int(self._book.rec.item(self._row, LAG))
+
+    @lag.setter
+    def lag(self, value):
+        if not self.has_lag():
+            raise AttributeError(f"{type(self).__name__} has no lag")
+        self._book.set_parameter(self._row, LAG, check_lag(value))
 
     def order_rule(self, state: MarketState) -> float:
-        return -self._capital * (state.ret - state.value_increment)
+        rec = self._book.rec
+        row = self._row
+        a_r, a_eta, a_lag = self.coefficients
+        x = a_r * state.ret + a_eta * state.value_increment
+        if a_lag != 0.0:
+            x += a_lag * state.past_return(int(rec.item(row, LAG)))
+        return rec.item(row, CAPITAL) * x
+
+    def _describe(self) -> str:
+        text = super()._describe()
+        return f"{text}, lag={self.lag}" if self.has_lag() else text
 
 
-class TrendFollower(Trader):
+LinearTrader.coefficients = _check_coefficients(LinearTrader)
+
+
+class ValueInvestor(LinearTrader):
+    """Position-based value investor: ``omega_i = -c_i (r_n - eta_n) = -c_i Delta m_n``."""
+
+    __slots__ = ()
+    kind = "value"
+    coefficients = (-1.0, 1.0, 0.0)
+
+
+class TrendFollower(LinearTrader):
     """Position-based trend follower of lag ``theta_i``: ``omega_i = c_i (r_n - r_{n-theta_i})``.
 
     Parameters
@@ -165,24 +493,14 @@ class TrendFollower(Trader):
         ``theta_i >= 1``.
     """
 
+    __slots__ = ()
     kind = "trend"
+    coefficients = (1.0, 0.0, -1.0)
 
-    def __init__(self, model, capital: float, activity: float, lag: int):
-        super().__init__(model, capital, activity)
-        self._lag = _check_lag(lag)
 
-    @property
-    def lag(self) -> int:
-        """``theta_i``; may be changed between steps (validated)."""
-        return self._lag
+class Contrarian(LinearTrader):
+    """Negative trend following of lag ``theta_i``: ``omega_i = -c_i (r_n - r_{n-theta_i})``."""
 
-    @lag.setter
-    def lag(self, value):
-        self._lag = _check_lag(value)
-        self._changed()
-
-    def order_rule(self, state: MarketState) -> float:
-        return self._capital * (state.ret - state.past_return(self._lag))
-
-    def _describe(self) -> str:
-        return f"{super()._describe()}, lag={self._lag}"
+    __slots__ = ()
+    kind = "contrarian"
+    coefficients = (-1.0, 0.0, 1.0)

@@ -6,6 +6,10 @@ numpy array per column, so memory is O(steps) machine words and the compiled eng
 whole runs into it directly. It is still a ``mesa.DataCollector``: ``collect(model)`` records
 one row and ``get_model_vars_dataframe()`` returns the frame, indexed by step, that
 :meth:`market.FarmerModel.results` returns.
+
+Mesa's ``agent_reporters`` work as Mesa documents them, with one difference: they are
+collected for the model's traders (row order), not for the market maker. Their records are
+Python objects, one per trader per step: they are meant for short runs of the agent engine.
 """
 
 from __future__ import annotations
@@ -76,6 +80,11 @@ class ActiveSets:
         self._n += steps
         self._used = used
 
+    def set_length(self, steps: int, used: int) -> None:
+        """Declare ``steps`` steps recorded in all, using ``used`` entries (absolute, idempotent)."""
+        self._n = steps
+        self._used = used
+
     def __getitem__(self, step: int) -> np.ndarray:
         if not 1 <= step <= self._n:
             raise IndexError(f"step {step} not recorded (1..{self._n})")
@@ -91,8 +100,8 @@ def _grow(arr: np.ndarray, need: int) -> np.ndarray:
 class SeriesCollector(mesa.DataCollector):
     """Model-level series of a :class:`market.FarmerModel`, one numpy array per column."""
 
-    def __init__(self, capacity: int = 1024):
-        super().__init__()
+    def __init__(self, capacity: int = 1024, agent_reporters: dict | None = None):
+        super().__init__(agent_reporters=agent_reporters)
         self.model_reporters = {name: name for name in COLUMNS}
         self._arrays = {name: np.empty(capacity, dtype=dt) for name, (dt, _) in COLUMNS.items()}
         self._n = 0
@@ -126,6 +135,19 @@ class SeriesCollector(mesa.DataCollector):
         """Declare ``rows`` more rows written in place by an engine."""
         self._n += rows
 
+    def set_length(self, rows: int) -> None:
+        """Declare ``rows`` rows recorded in all (absolute, so calling it twice is harmless)."""
+        self._n = rows
+
+    def _record_agents(self, model):
+        """Mesa's agent records, for the model's current traders only (row order)."""
+        reporters = tuple(self.agent_reporters.values())
+        step = model.steps
+        return [
+            (step, trader.unique_id, *(rep(trader) for rep in reporters))
+            for trader in model.traders
+        ]
+
     def collect(self, model) -> None:
         """Record the model's current state as the next row (the Mesa collector protocol)."""
         if self._n >= self._arrays["price"].size:
@@ -134,6 +156,8 @@ class SeriesCollector(mesa.DataCollector):
         for name, arr in self._arrays.items():
             arr[n] = getattr(model, name)
         self._n = n + 1
+        if self.agent_reporters:
+            self._agent_records[model.steps] = self._record_agents(model)
 
     def get_model_vars_dataframe(self) -> pd.DataFrame:
         """The recorded series, indexed by step (1..n), one column per model variable."""

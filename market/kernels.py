@@ -90,32 +90,38 @@ DIVERGED_RET = 1
 DIVERGED_PRICE = 2
 NEED_SPACE = 3
 
+# Columns of the trader book's rows (agents.book.FIELDS), restated for the kernel.
+_CAPITAL, _LAG, _STRATEGY, _HOLDINGS, _CASH, _LAST_ORDER, _ACTIVATIONS, _LAST_STEP = range(8)
+
 
 @nb.njit(cache=True)
 def run_market(
     rng,
-    members, bin_ptr, bin_rate, accept,
-    n_value, capital, lag, liquidity, price_noise, value_noise, threshold,
-    state,
-    start, steps,
+    members, bin_ptr, bin_rate, accept, bin_exact,
+    rec, coef, strategy_is_value,
+    liquidity, price_noise, value_noise, threshold,
+    state, counters, steps,
     price_s, value_s, ret_s, mis_s, net_s, eta_s, xi_s, nvi_s, ntf_s,
-    book,
-    record, rec_ptr, rec_idx, rec_used,
+    record, rec_ptr, rec_idx,
     active, orders,
 ):
-    """Compiled twin of ``FarmerModel._step`` repeated ``steps`` times.
+    """Compiled twin of ``FarmerModel._step`` repeated up to ``steps`` times.
 
-    Restates, operation for operation, ``ValueInvestor.order_rule``,
-    ``TrendFollower.order_rule``, ``MarketMaker.net``/``impact`` and ``Trader.fill``; the
-    random draws are those of the module docstring of ``market.model``, in that order.
+    Restates, operation for operation, ``LinearTrader.order_rule``, ``MarketMaker.net`` and
+    ``impact`` and ``TraderBook.fill_rows``; the random draws are those of the module
+    docstring of ``market.model``, in that order. The activation sampler is
+    :func:`sample_active` inlined (same draws, same order), fused with the orders: each active
+    trader's order is computed, summed and booked as soon as it is drawn, so that its row of
+    the book (one cache line: ``rec`` is the trader book's row array) is touched while it is
+    hot. ``bin_exact[b]`` says that bin ``b`` makes no thinning draws (every ``accept`` is 1),
+    so its ``accept`` entries need not be read. ``coef`` holds each strategy's
+    ``(a_r, a_eta, a_lag)``; ``strategy_is_value`` whether it counts as a value investor.
 
-    ``book`` is the traders' ledger, one row per trader so that a fill touches one cache
-    line: holdings, cash, last order, activations and last active step (the two counts are
-    stored as float64, exact below 2**53).
-    ``state`` holds ``[price, value, ret, eta, xi, net_order, inventory]`` and is updated in
-    place. Series rows ``start .. start + steps - 1`` (0-based; row j is step j + 1) are written.
-    Returns ``(status, steps_done, rec_used)``; on a divergence the offending step is done and
-    recorded, then the run stops.
+    ``state`` holds ``[price, value, ret, eta, xi, net_order, inventory]`` and ``counters``
+    ``[steps done so far, entries of rec_idx used]``; both are updated in place when the
+    kernel returns, so that the caller can commit from them whatever interrupts it. Series row
+    ``n`` (0-based; row n is step n + 1) is written for each step done. Returns the status;
+    on a divergence the offending step is done and recorded, then the run stops.
     """
     price = state[0]
     value = state[1]
@@ -124,26 +130,61 @@ def run_market(
     xi = state[4]
     net = state[5]
     inventory = state[6]
-    n_traders = capital.size
+    start = counters[0]
+    rec_used = counters[1]
+    n_members = members.size
+    n_bins = bin_rate.size
     status = DONE
     done = 0
     for s in range(steps):
-        if record and rec_used + n_traders > rec_idx.size:
+        if record and rec_used + n_members > rec_idx.size:
             status = NEED_SPACE
             break
         n = start + s  # steps done before this one
-        k = sample_active(rng, members, bin_ptr, bin_rate, accept, active)
-        for j in range(k):
-            i = active[j]
-            if i < n_value:
-                orders[j] = -capital[i] * (r - eta)
-            else:
-                back = n - lag[i]
-                past = ret_s[back - 1] if back >= 1 else 0.0
-                orders[j] = capital[i] * (r - past)
+        step = n + 1
+        k = 0
+        n_vi = 0
         net = 0.0
-        for j in range(k):
-            net += orders[j]
+        for b in range(n_bins):
+            lo = bin_ptr[b]
+            hi = bin_ptr[b + 1]
+            c = bin_rate[b]
+            always = c == ALWAYS
+            exact = bin_exact[b]
+            pos = lo - 1
+            while True:
+                if always:
+                    pos += 1
+                    if pos >= hi:
+                        break
+                else:
+                    skip = rng.standard_exponential() * c
+                    if skip >= hi - 1 - pos:
+                        break
+                    pos += 1 + int(skip)
+                    if not exact:
+                        a = accept[pos]
+                        if a < 1.0:
+                            if not rng.random() < a:
+                                continue
+                i = members[pos]
+                sid = int(rec[i, _STRATEGY])
+                x = coef[sid, 0] * r + coef[sid, 1] * eta
+                a_lag = coef[sid, 2]
+                if a_lag != 0.0:
+                    back = n - int(rec[i, _LAG])
+                    past = ret_s[back - 1] if back >= 1 else 0.0
+                    x += a_lag * past
+                omega = rec[i, _CAPITAL] * x
+                net += omega
+                rec[i, _HOLDINGS] += omega
+                rec[i, _LAST_ORDER] = omega
+                rec[i, _ACTIVATIONS] += 1.0
+                rec[i, _LAST_STEP] = step
+                n_vi += strategy_is_value[sid]
+                active[k] = i
+                orders[k] = omega
+                k += 1
         if price_noise > 0:
             xi = price_noise * rng.standard_normal()
         else:
@@ -157,18 +198,8 @@ def run_market(
         price = price + r
         value = value + eta
         level = math.exp(price)
-        step = n + 1
-        n_vi = 0
         for j in range(k):
-            i = active[j]
-            omega = orders[j]
-            book[i, 0] += omega
-            book[i, 1] -= omega * level
-            book[i, 2] = omega
-            book[i, 3] += 1.0
-            book[i, 4] = step
-            if i < n_value:
-                n_vi += 1
+            rec[active[j], _CASH] -= orders[j] * level
         price_s[n] = price
         value_s[n] = value
         ret_s[n] = r
@@ -197,7 +228,9 @@ def run_market(
     state[4] = xi
     state[5] = net
     state[6] = inventory
-    return status, done, rec_used
+    counters[0] = start + done
+    counters[1] = rec_used
+    return status
 
 
 # ----------------------------------------------------------------------------- Lyapunov

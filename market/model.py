@@ -31,19 +31,34 @@ At every step:
 3. ``rng.standard_normal()`` for ``eta`` if ``value_noise > 0``.
 
 Nothing else in the model draws random numbers.
+
+Who is in the market
+--------------------
+``model.agents`` (Mesa's AgentSet) is the one registry: a trader created with
+``SomeTrader(model, ...)`` at any time takes part from the next step, and ``trader.remove()``
+takes it out from the next step (its booked state stays readable). Every trader owns one row
+of the model's :class:`~agents.book.TraderBook`, rows in creation order: the constructor's value
+investors are rows ``0 .. value_investors - 1``, its trend followers the next rows, later traders
+the rows after. Removed rows keep their place and are given activity 0 in the sampler, so they
+are never drawn. The sampler is built from the rows' activities (module :mod:`market.sampler`:
+bins of decreasing activity, rows increasing within a bin), and this is also the order in which
+the orders are summed, by both engines. Any change of membership or of an activity rebuilds the
+sampler (O(N)) before the next step; capital and lag changes are read in place.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+import os
 import sys
+import time
 
 import mesa
 import numpy as np
 import pandas as pd
 
-from agents import MarketMaker, MarketState, Trader, TrendFollower, ValueInvestor
+from agents import MarketMaker, MarketState, Trader, TraderBook, TrendFollower, ValueInvestor
 from agents.market_maker import check_noise
 
 from .collector import ActiveSets, SeriesCollector
@@ -62,6 +77,25 @@ AUTO_COMPILED_STEPS = 1000
 
 #: A return or log price past this (in absolute value), or not finite, stops the run.
 DEFAULT_DIVERGENCE_THRESHOLD = 1e100
+
+#: The compiled engine runs in chunks of about this many seconds of wall time, so that a
+#: SIGINT (KeyboardInterrupt) is acted on between chunks, within about this long.
+CHUNK_SECONDS = 0.2
+
+#: Bytes of series storage per step (nine 8-byte columns, see ``market.collector.COLUMNS``).
+SERIES_BYTES_PER_STEP = 9 * 8
+
+
+def series_memory_bound() -> int:
+    """The most memory a run's recorded series may need: half the machine's physical memory.
+
+    ``run(steps)`` refuses a run whose series (and recorded active sets) would need more.
+    64 GiB when the physical memory cannot be read.
+    """
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+    except (ValueError, OSError, AttributeError):
+        return 64 * 2**30
 
 
 class MarketDivergence(RuntimeError):
@@ -103,12 +137,12 @@ def _check_steps(steps) -> int:
 
 
 class FarmerModel(mesa.Model):
-    """Farmer's market-maker model with stochastic value investors and trend followers.
+    """Farmer's market-maker model with stochastic traders (value investors, trend followers...).
 
     Parameters
     ----------
     value_investors, trend_followers : int
-        How many traders of each kind (value investors get indices first).
+        How many traders of each kind to start with (value investors get the first rows).
     capital : float, sequence or mapping
         ``c_i >= 0``; a scalar, one value per trader, or ``{"value": ..., "trend": ...}``.
     activity : float, sequence or mapping
@@ -129,11 +163,19 @@ class FarmerModel(mesa.Model):
         See :class:`MarketDivergence`.
     record_active : bool
         Keep every step's active set (see :meth:`active_sets`); memory O(steps * N * p).
+    agent_reporters : dict, optional
+        Mesa agent reporters (name -> attribute name or function of a trader), collected for
+        every current trader after every step of the agent engine; read them with
+        ``model.datacollector.get_agent_vars_dataframe()``. The compiled engine does not
+        collect them: with reporters, ``engine="auto"`` runs the agents and
+        ``engine="compiled"`` is refused.
 
     Attributes
     ----------
-    traders : list of agents.Trader
-        All traders in index order (value investors first).
+    agents : mesa.AgentSet
+        Mesa's registry: the market maker and every current trader. This *is* the market.
+    trader_book : agents.TraderBook
+        Every trader's row (parameters and state), in creation order.
     market_maker : agents.MarketMaker
     datacollector : market.collector.SeriesCollector
         A ``mesa.DataCollector``; ``get_model_vars_dataframe()`` equals :meth:`results`.
@@ -141,15 +183,19 @@ class FarmerModel(mesa.Model):
         The seed the generator was made from (None when a Generator was passed in).
     price, value, ret, eta, xi, net_order, active_value, active_trend
         The current state (after the last step); all 0 before the first step.
+        ``active_value`` counts the active traders of kind ``"value"``, ``active_trend``
+        every other active trader.
 
     Examples
     --------
     >>> from market import FarmerModel
-    >>> from agents import TrendFollower
+    >>> from agents import Contrarian, TrendFollower
     >>> model = FarmerModel(5000, 5000, capital=0.08, activity=0.01, lag=(1, 100), rng=1)
     >>> model.run(1000, progress=False)
     >>> frame = model.results()          # price, value, ret, mispricing, ...
     >>> slow = model.agents_by_type[TrendFollower].select(lambda a: a.lag > 90)
+    >>> newcomer = Contrarian(model, capital=0.05, activity=0.01, lag=10)  # trades from now on
+    >>> slow[0].remove()                                                   # and this one leaves
     """
 
     def __init__(
@@ -166,6 +212,7 @@ class FarmerModel(mesa.Model):
         rng=None,
         divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD,
         record_active: bool = False,
+        agent_reporters: dict | None = None,
     ):
         if rng is None:
             rng = int(np.random.SeedSequence().entropy)
@@ -179,6 +226,10 @@ class FarmerModel(mesa.Model):
         ):
             raise ValueError(
                 f"divergence_threshold: expected a number > 0, got {divergence_threshold!r}"
+            )
+        if agent_reporters is not None and not isinstance(agent_reporters, dict):
+            raise ValueError(
+                f"agent_reporters: expected a dict of name -> reporter, got {agent_reporters!r}"
             )
         super().__init__(rng=gen)
         # Mesa wraps step() in its own scheduler (an event list in Mesa >= 3.4); this model is
@@ -197,59 +248,99 @@ class FarmerModel(mesa.Model):
         self._value_noise = sigma_eta
         self.divergence_threshold = float(divergence_threshold)
         self.market_maker = MarketMaker(self, liquidity, price_noise)
-        traders = []
-        for i in range(population.n_value):
-            traders.append(
-                ValueInvestor(self, population.capital[i], population.activity[i])
-            )
-        for i in range(population.n_value, population.n):
-            traders.append(
-                TrendFollower(
-                    self, population.capital[i], population.activity[i], int(population.lag[i])
-                )
-            )
-        for i, trader in enumerate(traders):
-            trader.index = i
-        self.traders: list[Trader] = traders
-        self.n_value = population.n_value
+        nv, n = population.n_value, population.n
+        self.trader_book = TraderBook(self, capacity=n + 16)
+        ValueInvestor.create_many(self, nv, population.capital[:nv], population.activity[:nv])
+        TrendFollower.create_many(self, n - nv, population.capital[nv:],
+                                  population.activity[nv:], lag=population.lag[nv:])
         self._population = population
-        self._sampler = ActivationSampler(population.activity)
-        self._active_buffer = np.empty(population.n, dtype=np.int64)
+        self._population_version = self.trader_book.param_version
+        self._plan = None
+        self._plan_version = -1
 
         self.price = self.value = self.ret = self.eta = self.xi = self.net_order = 0.0
         self.active_value = self.active_trend = 0
         self.diverged: MarketDivergence | None = None
-        self.datacollector = SeriesCollector()
+        self.datacollector = SeriesCollector(agent_reporters=agent_reporters)
         self._active_sets = ActiveSets() if record_active else None
+        self._sampling_plan()  # built now, so that run() starts in O(1)
 
-    # ------------------------------------------------------------------ parameters
+    # ------------------------------------------------------------------ the traders
+    @property
+    def traders(self) -> list[Trader]:
+        """The current traders in row order (a new list at each call, from the book).
+
+        A convenience view: the registry is :attr:`agents`, and ``agents_by_type``,
+        ``select`` and the rest work on it as Mesa documents.
+        """
+        book = self.trader_book
+        agents = book.agents
+        return [agents[i] for i in book.live_rows().tolist()]
+
     def _parameters_changed(self):
-        """Called by a trader whose capital, activity or lag was reassigned."""
+        """Called by the market maker when its liquidity changes (the population caches it)."""
         self._population = None
-        self._sampler = None
 
     @property
     def population(self) -> Population:
-        """The traders' current parameters as flat arrays (rebuilt after any change)."""
-        if self._population is None:
-            traders = self.traders
-            n_value = self.n_value
+        """The current traders' parameters as a :class:`~market.population.Population`.
+
+        Value investors first, then trend followers, each in row order (so indices match
+        rows as long as no trader joined or left). Rebuilt after any change.
+
+        Raises
+        ------
+        ValueError
+            If the market holds traders that are neither value investors nor trend followers
+            (a Population describes those two kinds only).
+        """
+        book = self.trader_book
+        if self._population is None or self._population_version != book.param_version:
+            rows = book.live_rows()
+            sid = book.records[rows, 2].astype(np.int64)
+            classes = book.strategies
+            vi_ids = [j for j, cls in enumerate(classes) if cls is ValueInvestor]
+            tf_ids = [j for j, cls in enumerate(classes) if cls is TrendFollower]
+            is_vi = np.isin(sid, vi_ids)
+            is_tf = np.isin(sid, tf_ids)
+            if not (is_vi | is_tf).all():
+                other = classes[int(sid[~(is_vi | is_tf)][0])].__name__
+                raise ValueError(
+                    f"population: the market holds {other} traders; a Population describes "
+                    f"value investors and trend followers only"
+                )
+            order = np.concatenate([rows[is_vi], rows[is_tf]])
+            rec = book.records
+            lag = rec[order, 1].astype(np.int64)
+            lag[: int(is_vi.sum())] = 0
             self._population = Population(
-                n_value,
-                len(traders) - n_value,
-                np.array([t.capital for t in traders], dtype=np.float64),
-                np.array([t.activity for t in traders], dtype=np.float64),
-                np.array([getattr(t, "lag", 0) if i >= n_value else 0
-                          for i, t in enumerate(traders)], dtype=np.int64),
+                int(is_vi.sum()), int(is_tf.sum()),
+                rec[order, 0].copy(), book.activity[order].copy(), lag,
                 self.market_maker.liquidity,
             )
+            self._population_version = book.param_version
         return self._population
+
+    def _sampling_plan(self):
+        """The sampler and what the compiled kernel needs with it, rebuilt when stale."""
+        book = self.trader_book
+        if self._plan is None or self._plan_version != book.version:
+            activity = book.effective_activity()
+            sampler = ActivationSampler(activity)
+            ptr = sampler.bin_ptr
+            if sampler.n_bins:
+                exact = np.minimum.reduceat(sampler.accept, ptr[:-1]) >= 1.0
+            else:
+                exact = np.zeros(0, dtype=bool)
+            self._plan = (sampler, exact, np.empty(max(1, sampler.members.size), np.int64),
+                          np.empty(max(1, sampler.members.size)), float(activity.sum()))
+            self._plan_version = book.version
+        return self._plan
 
     @property
     def sampler(self) -> ActivationSampler:
-        if self._sampler is None:
-            self._sampler = ActivationSampler(self.population.activity)
-        return self._sampler
+        """The activation sampler of the current traders (rebuilt after any change)."""
+        return self._sampling_plan()[0]
 
     @property
     def value_noise(self) -> float:
@@ -290,11 +381,12 @@ class FarmerModel(mesa.Model):
         rng = self.rng
         n = self.steps
         state = self.market_state()
-        buf = self._active_buffer
-        k = self.sampler.draw(rng, buf)
-        active = buf[:k].tolist()
-        traders = self.traders
-        orders = [traders[i].order_rule(state) for i in active]
+        sampler, _, buf, _, _ = self._sampling_plan()
+        k = sampler.draw(rng, buf)
+        rows = buf[:k]
+        book = self.trader_book
+        agents = book.agents
+        orders = [agents[i].order_rule(state) for i in rows.tolist()]
 
         mm = self.market_maker
         net = mm.net(orders)
@@ -304,18 +396,16 @@ class FarmerModel(mesa.Model):
         self.value += eta
         level = _level(price)
         step = n + 1
-        for i, omega in zip(active, orders):
-            traders[i].fill(omega, level, step)
-
-        n_value = self.n_value
-        active_value = sum(1 for i in active if i < n_value)
+        if k:
+            book.fill_rows(rows, np.array(orders, dtype=np.float64), level, step)
+        active_value = int(np.count_nonzero(book.is_value[rows]))
         self.price, self.ret, self.eta, self.xi = price, r, eta, mm.last_noise
         self.net_order = net
         self.active_value, self.active_trend = active_value, k - active_value
         self.steps = step
         self.datacollector.collect(self)
         if self._active_sets is not None:
-            self._active_sets.append(buf[:k])
+            self._active_sets.append(rows)
         self._check_divergence(step, r, price)
 
     def _check_divergence(self, step: int, r: float, price: float) -> None:
@@ -332,21 +422,29 @@ class FarmerModel(mesa.Model):
         Parameters
         ----------
         steps : int
-            Number of steps (>= 0).
+            Number of steps (>= 0). A run whose series would need more memory than
+            :func:`series_memory_bound` (half the machine's memory) is refused.
         progress : bool, optional
-            Show a tqdm progress bar. ``None`` (default) shows one only for long runs on an
-            interactive terminal.
+            Show a tqdm progress bar (its description names the engine). ``None`` (default)
+            shows one only for long runs on an interactive terminal.
         engine : {"auto", "agents", "compiled"}
             ``"agents"`` asks every active trader's :meth:`~agents.Trader.order_rule` (the
             reference; any Trader subclass works). ``"compiled"`` runs the same protocol in
-            numba on arrays read from the agents at the start of the run, and writes every
-            trader's state back at the end; for the same seed it gives identical series and
-            leaves the generator in the same state. ``"auto"`` picks ``"compiled"`` for runs of
-            at least :data:`AUTO_COMPILED_STEPS` steps when every trader is a plain
-            :class:`~agents.ValueInvestor` or :class:`~agents.TrendFollower`.
+            numba directly on the trader book (no per-trader work in Python: its fixed cost
+            is O(1)); for the same seed it gives identical series and books and leaves the
+            generator in the same state. It runs every :class:`~agents.LinearTrader` class and
+            refuses a market holding any other trader class (naming it), and a model with
+            ``agent_reporters``. ``"auto"`` picks ``"compiled"`` for runs of at least
+            :data:`AUTO_COMPILED_STEPS` steps when it can run the market, else ``"agents"``.
+
+        The compiled engine runs in chunks of about :data:`CHUNK_SECONDS` of wall time; a
+        KeyboardInterrupt (SIGINT) takes effect between chunks, leaving the model consistent:
+        the steps done are counted, recorded and booked.
 
         Raises
         ------
+        ValueError
+            For a bad ``steps`` or ``engine``, or a run past the memory bound.
         MarketDivergence
             If the market explodes; the series up to and including that step are kept.
         """
@@ -354,6 +452,8 @@ class FarmerModel(mesa.Model):
         if engine not in ENGINES:
             raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
         self._check_alive()
+        sampler, _, _, _, expected_active = self._sampling_plan()
+        self._check_memory(steps, expected_active)
         if engine == "auto":
             engine = (
                 "compiled"
@@ -365,11 +465,10 @@ class FarmerModel(mesa.Model):
             if reason is not None:
                 raise ValueError(f"engine: 'compiled' cannot run this model: {reason}")
         self.datacollector.reserve(steps)
-        expected_active = float(self.population.activity.sum())
         if self._active_sets is not None:
             self._active_sets.reserve(steps, expected_active)
         show = _show_progress(progress, steps * max(1.0, expected_active), engine)
-        bar = progress_bar(steps, show)
+        bar = progress_bar(steps, show, desc=f"FarmerModel [{engine}]")
         try:
             if engine == "compiled":
                 self._run_compiled(steps, bar)
@@ -378,6 +477,20 @@ class FarmerModel(mesa.Model):
         finally:
             if bar is not None:
                 bar.close()
+
+    def _check_memory(self, steps: int, expected_active: float) -> None:
+        per_step = SERIES_BYTES_PER_STEP
+        if self._active_sets is not None:
+            per_step += 8 * (1.5 * expected_active + 1)
+        need = (len(self.datacollector) + steps) * per_step
+        bound = series_memory_bound()
+        if need > bound:
+            raise ValueError(
+                f"steps: {steps} steps would need about {need / 2**30:.3g} GiB for the series "
+                f"({per_step:.0f} bytes a step), more than the bound of {bound / 2**30:.3g} "
+                f"GiB (half the machine's memory); run in shorter pieces and keep what you "
+                f"need of each"
+            )
 
     def _run_agents(self, steps: int, bar) -> None:
         chunk = max(1, steps // 200)
@@ -392,90 +505,96 @@ class FarmerModel(mesa.Model):
 
     def _compiled_unsupported(self) -> str | None:
         """Why the compiled engine cannot run this model, or None."""
-        for trader in self.traders:
-            if type(trader) not in (ValueInvestor, TrendFollower):
-                return (
-                    f"trader {trader.index} is a {type(trader).__name__}; the compiled engine "
-                    f"knows only ValueInvestor and TrendFollower (use engine='agents')"
-                )
+        python_only = self.trader_book.python_only_classes()
+        if python_only:
+            names = ", ".join(cls.__name__ for cls in python_only)
+            return (
+                f"the market holds {names} traders, whose order_rule is Python; the compiled "
+                f"engine runs LinearTrader strategies only (use engine='agents')"
+            )
         if type(self.market_maker) is not MarketMaker:
             return "the market maker is a subclass; use engine='agents'"
+        if self.datacollector.agent_reporters:
+            return "it does not collect agent_reporters; use engine='agents'"
         return None
 
     def _run_compiled(self, steps: int, bar) -> None:
         from . import kernels
 
-        pop = self.population
-        sampler = self.sampler
-        traders = self.traders
+        sampler, exact, active, orders, expected = self._sampling_plan()
+        book = self.trader_book
         mm = self.market_maker
-        n_traders = len(traders)
-        book = np.array(
-            [(t.holdings, t.cash, t.last_order, t.activations, t.last_active_step)
-             for t in traders],
-            dtype=np.float64,
-        ).reshape(n_traders, 5)
-        start_step = self.steps
         state = np.array(
             [self.price, self.value, self.ret, self.eta, self.xi, self.net_order, mm.inventory]
         )
-        orders = np.empty(n_traders, dtype=np.float64)
-        col = self.datacollector.array
         rec = self._active_sets
-        chunk = steps if bar is None else max(1, steps // 100)
-        done = 0
+        counters = np.array([self.steps, rec.used if rec is not None else 0], dtype=np.int64)
+        col = self.datacollector.array
+        series = tuple(col(name) for name in (
+            "price", "value", "ret", "mispricing", "net_order", "eta", "xi",
+            "active_value", "active_trend"))
+        no_ptr, no_idx = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        # The first chunk is sized from a guess of the cost of a step; later ones from the
+        # measured cost of the previous chunk.
+        chunk = max(1, int(CHUNK_SECONDS / (2e-7 + 3e-8 * expected)))
+        end = self.steps + steps
         status = kernels.DONE
         try:
-            while done < steps:
-                todo = min(chunk, steps - done)
+            while self.steps < end:
+                todo = min(chunk, end - self.steps)
                 if rec is not None:
-                    rec.reserve(todo, float(pop.activity.sum()), slack=n_traders)
-                status, did, used = kernels.run_market(
+                    rec.reserve(todo, expected, slack=sampler.members.size)
+                t0 = time.perf_counter()
+                status = kernels.run_market(
                     self.rng,
-                    sampler.members, sampler.bin_ptr, sampler.bin_rate, sampler.accept,
-                    pop.n_value, pop.capital, pop.lag, mm.liquidity,
-                    mm.price_noise, self.value_noise, self.divergence_threshold,
-                    state, self.steps, todo,
-                    col("price"), col("value"), col("ret"), col("mispricing"),
-                    col("net_order"), col("eta"), col("xi"),
-                    col("active_value"), col("active_trend"),
-                    book,
+                    sampler.members, sampler.bin_ptr, sampler.bin_rate, sampler.accept, exact,
+                    book.rec, book.coef, book.strategy_is_value,
+                    mm.liquidity, mm.price_noise, self.value_noise, self.divergence_threshold,
+                    state, counters, todo,
+                    *series,
                     rec is not None,
-                    rec.ptr if rec is not None else np.zeros(1, dtype=np.int64),
-                    rec.indices if rec is not None else np.zeros(0, dtype=np.int64),
-                    rec.used if rec is not None else 0,
-                    self._active_buffer, orders,
+                    rec.ptr if rec is not None else no_ptr,
+                    rec.indices if rec is not None else no_idx,
+                    active, orders,
                 )
-                self.steps += did
-                self.datacollector.advance(did)
-                if rec is not None:
-                    rec.advance(did, used)
-                done += did
+                elapsed = time.perf_counter() - t0
+                before = self.steps
+                self._commit(state, counters)
                 if bar is not None:
-                    bar.update(did)
+                    bar.update(self.steps - before)
                 if status == kernels.NEED_SPACE:
                     rec.reserve(1, 0.0, slack=2 * rec.indices.size)  # the kernel wants room for N
                     continue
                 if status != kernels.DONE:
                     break
+                if elapsed > 0:
+                    chunk = max(1, min(4 * todo, int(todo * CHUNK_SECONDS / elapsed)))
         finally:
-            (self.price, self.value, self.ret, self.eta, self.xi, self.net_order,
-             mm.inventory) = (float(x) for x in state)
-            mm.net_order, mm.last_noise = self.net_order, self.xi
-            n = len(self.datacollector)
-            if n:
-                self.active_value = int(col("active_value")[n - 1])
-                self.active_trend = int(col("active_trend")[n - 1])
-            # Write back only the traders this run touched: O(active), not O(N).
-            for i in np.flatnonzero(book[:, 4] > start_step).tolist():
-                t = traders[i]
-                holding, cash, last_order, activations, last_step = book[i].tolist()
-                t.holdings, t.cash, t.last_order = holding, cash, last_order
-                t.activations, t.last_active_step = int(activations), int(last_step)
+            self._commit(state, counters)
         if status in (kernels.DIVERGED_RET, kernels.DIVERGED_PRICE):
             quantity = "ret" if status == kernels.DIVERGED_RET else "price"
             self._check_divergence(self.steps, self.ret, self.price)
             raise AssertionError(f"compiled engine flagged {quantity} but the check passed")
+
+    def _commit(self, state: np.ndarray, counters: np.ndarray) -> None:
+        """Make the model agree with what the kernel wrote (idempotent: absolute values).
+
+        The kernel updates ``state``, ``counters``, the series and the book in place before
+        it returns, so whatever interrupts the Python code around it, calling this leaves the
+        steps counted, the series rows and the traders' books consistent.
+        """
+        n = int(counters[0])
+        self.datacollector.set_length(n)
+        if self._active_sets is not None:
+            self._active_sets.set_length(n, int(counters[1]))
+        mm = self.market_maker
+        (self.price, self.value, self.ret, self.eta, self.xi, self.net_order,
+         mm.inventory) = state.tolist()
+        mm.net_order, mm.last_noise = self.net_order, self.xi
+        if n:
+            self.active_value = int(self.datacollector.array("active_value")[n - 1])
+            self.active_trend = int(self.datacollector.array("active_trend")[n - 1])
+        self.steps = n
 
     # ------------------------------------------------------------------ output
     def results(self) -> pd.DataFrame:
@@ -488,32 +607,51 @@ class FarmerModel(mesa.Model):
         return self.datacollector.get_model_vars_dataframe()
 
     def active_sets(self) -> ActiveSets:
-        """Every step's active trader indices (needs ``record_active=True``)."""
+        """Every step's active trader rows (needs ``record_active=True``)."""
         if self._active_sets is None:
             raise ValueError("active_sets: build the model with record_active=True to record them")
         return self._active_sets
 
-    def trader_frame(self) -> pd.DataFrame:
-        """One row per trader: kind, parameters and state (holdings, cash, activations, ...)."""
-        rows = {
-            "unique_id": [t.unique_id for t in self.traders],
-            "kind": [t.kind for t in self.traders],
-            "capital": [t.capital for t in self.traders],
-            "activity": [t.activity for t in self.traders],
-            "lag": [getattr(t, "lag", 0) for t in self.traders],
-            "holdings": [t.holdings for t in self.traders],
-            "cash": [t.cash for t in self.traders],
-            "activations": [t.activations for t in self.traders],
-            "active": [t.active for t in self.traders],
-            "order": [t.order for t in self.traders],
-        }
-        frame = pd.DataFrame(rows)
-        frame.index.name = "index"
+    def trader_frame(self, removed: bool = False) -> pd.DataFrame:
+        """One row per trader: kind, parameters and state (holdings, cash, activations, ...).
+
+        Indexed by the trader's row in the book (``index``). Built from the book's arrays
+        (vectorised). ``removed=True`` also lists the traders that left, with a ``removed``
+        column. ``lag`` is 0 for traders without one.
+        """
+        book = self.trader_book
+        rows = np.arange(book.n) if removed else book.live_rows()
+        rec = book.records[rows]
+        sid = rec[:, 2].astype(np.int64)
+        steps = self.steps
+        last = rec[:, 7].astype(np.int64)
+        active = (last == steps) & (steps > 0)
+        frame = pd.DataFrame({
+            "unique_id": book.uid[rows],
+            "kind": book.kinds()[sid] if rows.size else np.empty(0, dtype=object),
+            "capital": rec[:, 0],
+            "activity": book.activity[rows],
+            "lag": rec[:, 1].astype(np.int64),
+            "holdings": rec[:, 3],
+            "cash": rec[:, 4],
+            "activations": rec[:, 6].astype(np.int64),
+            "active": active,
+            "order": np.where(active, rec[:, 5], 0.0),
+        }, index=pd.Index(rows, name="index"))
+        if removed:
+            frame["removed"] = ~book.alive[rows]
         return frame
 
     def __repr__(self):
+        try:
+            traders = repr(self.population)
+        except ValueError:  # other strategies than the paper's two: count them by class
+            book = self.trader_book
+            traders = "traders=[" + ", ".join(
+                f"{cls.__name__}={int(n)}" for cls, n in zip(book.strategies, book.live) if n
+            ) + f"], liquidity={self.market_maker.liquidity:g}"
         return (
-            f"FarmerModel(steps={self.steps}, {self.population!r}, "
+            f"FarmerModel(steps={self.steps}, {traders}, "
             f"value_noise={self.value_noise:g}, price_noise={self.market_maker.price_noise:g})"
         )
 

@@ -168,16 +168,13 @@ class TanhContrarian(Trader):
         return -self.capital * float(np.tanh(state.ret / 0.01))
 
 
-class ContrarianModel(FarmerModel):
-    """A market of contrarians: built as value investors, then each is replaced."""
-
-    def __init__(self, n, **kwargs):
-        super().__init__(n, 0, **kwargs)
-        for i, old in enumerate(self.traders):
-            new = TanhContrarian(self, old.capital, old.activity)
-            new.index = i
-            old.remove()
-            self.traders[i] = new
+def ContrarianModel(n, **kwargs):
+    """A market of contrarians: built as value investors, each replaced through model.agents."""
+    model = FarmerModel(n, 0, **kwargs)
+    for old in list(model.agents_by_type[ValueInvestor]):
+        TanhContrarian(model, old.capital, old.activity)
+        old.remove()
+    return model
 
 
 @pytest.fixture
