@@ -114,8 +114,12 @@ def run_model(params: dict, steps: int, seed, progress: bool = False):
 
 
 def bar(total: int, quiet: bool, desc: str):
-    """A progress bar counting runs (None when quiet)."""
-    return progress_bar(total, not quiet, desc=desc, unit="run", leave=False)
+    """A progress bar counting runs; None when quiet or when stderr is not a terminal (a bar's
+    carriage returns would fill a redirected log)."""
+    import sys
+
+    return progress_bar(total, not quiet and sys.stderr.isatty(), desc=desc, unit="run",
+                        leave=False)
 
 
 def fmt(x, se=None, digits=3) -> str:
