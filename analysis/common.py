@@ -18,7 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["as_generator", "check_integer", "real_series", "ols_line", "jsonable"]
+__all__ = ["as_generator", "check_integer", "integer_array", "real_series", "power_of_two_scale",
+           "ols_line", "jsonable"]
+
+
+_INT64_MAX = 2**63 - 1
 
 
 def as_generator(rng, name: str = "rng") -> np.random.Generator:
@@ -43,6 +47,50 @@ def check_integer(name: str, value, lo: int, hi: int | None = None) -> int:
         bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
         raise ValueError(f"{name}: expected an integer {bound}, got {value!r}")
     return int(value)
+
+
+def integer_array(name: str, values, lo: int, hi: int | None = None, *,
+                  integral_floats: bool = False) -> np.ndarray:
+    """A non-empty 1-D array of integers in ``[lo, hi]`` as int64, or a ValueError naming it.
+
+    Booleans are refused (``True`` is not a lag), and so are floats unless ``integral_floats``
+    (then only integral, finite ones). Values are compared exactly, before any conversion, so
+    an out-of-range value (``2**64 - 1``, ``10**30``) is quoted as given instead of wrapping.
+    """
+    items = values.tolist() if isinstance(values, np.ndarray) else values
+    if isinstance(items, (str, bytes)) or not isinstance(items, (list, tuple)):
+        items = [items]
+    if len(items) == 0:
+        raise ValueError(f"{name}: expected a non-empty 1-D sequence of integers, got {values!r}")
+    out = []
+    for v in items:
+        if isinstance(v, (bool, np.bool_)):
+            raise ValueError(f"{name}: expected integers, got {v!r} in {values!r}")
+        if integral_floats and isinstance(v, (float, np.floating)) and math.isfinite(v) \
+                and float(v).is_integer():
+            v = int(v)
+        if not isinstance(v, numbers.Integral):
+            raise ValueError(f"{name}: expected integers, got {v!r} in {values!r}")
+        if v < lo or (hi is not None and v > hi):
+            bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+            raise ValueError(f"{name}: every value must be an integer {bound}, got {v!r}")
+        if v > _INT64_MAX:
+            raise ValueError(f"{name}: every value must be an integer below 2**63, got {v!r}")
+        out.append(int(v))
+    return np.array(out, dtype=np.int64)
+
+
+def power_of_two_scale(x: np.ndarray, limit: float = 2.0**400) -> int:
+    """``e`` such that ``x / 2**e`` has a largest magnitude in ``[0.5, 1)``, or 0 if none needed.
+
+    0 when ``max |x|`` lies in ``[1 / limit, limit]``, so ordinary series are left as they are;
+    beyond, dividing by ``2**e`` (exact in binary floating point) keeps squares and sums of
+    squares of a scale-free statistic inside float64.
+    """
+    top = float(np.max(np.abs(x))) if x.size else 0.0
+    if top == 0.0 or 1.0 / limit <= top <= limit:
+        return 0
+    return math.frexp(top)[1]
 
 
 def real_series(x, name: str = "x", min_size: int = 2) -> np.ndarray:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .common import check_integer, integer_array, power_of_two_scale, real_series
 from .results import Result
 
 __all__ = ["ADFResult", "adf_test", "VarianceRatioResult", "variance_ratio"]
@@ -30,14 +31,16 @@ DF_CRITICAL = {"1%": -3.43, "5%": -2.86, "10%": -2.57}
 
 
 def _series(x, name="x", min_size=20) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim != 1 or x.size < min_size:
-        raise ValueError(f"{name}: expected a 1-d series of at least {min_size} points, got shape {x.shape}")
-    if not np.isfinite(x).all():
-        raise ValueError(f"{name}: contains NaN or infinite values")
+    """A finite real series of at least ``min_size`` points, not constant.
+
+    A series near the float64 limits is divided by a power of two (exactly): both statistics
+    are scale-free, and the regression's rank test compares ``x`` with a column of ones.
+    """
+    x = real_series(x, name, min_size)
     if np.ptp(x) == 0:
-        raise ValueError(f"{name}: the series is constant")
-    return x
+        raise ValueError(f"{name}: the series is constant (every value is {x[0]!r})")
+    e = power_of_two_scale(x, 2.0**200)
+    return np.ldexp(x, -e) if e else x
 
 
 @dataclass(frozen=True)
@@ -68,16 +71,21 @@ def adf_test(x, lags: int | None = None) -> ADFResult:
     Parameters
     ----------
     x : array_like
-        The series.
+        The series: real, finite, not constant, at least 20 points.
     lags : int, optional
-        Lagged differences ``L``; default ``floor(12 (n/100)^(1/4))`` (Schwert's rule).
+        Lagged differences ``L`` in ``[0, n // 4]``; default ``floor(12 (n/100)^(1/4))``
+        (Schwert's rule).
+
+    Raises
+    ------
+    ValueError
+        Naming ``x`` (short, complex, boolean, non-finite, constant or singular) or ``lags``.
     """
     x = _series(x)
     n = x.size
     if lags is None:
         lags = int(12 * (n / 100) ** 0.25)
-    if not isinstance(lags, (int, np.integer)) or lags < 0 or lags > n // 4:
-        raise ValueError(f"lags: expected an integer in [0, {n // 4}], got {lags!r}")
+    lags = check_integer("lags", lags, 0, n // 4)
     dx = np.diff(x)
     y = dx[lags:]
     cols = [np.ones_like(y), x[lags:-1]]
@@ -121,15 +129,18 @@ class VarianceRatioResult(Result):
 
 
 def variance_ratio(x, horizons=(2, 4, 8, 16, 32, 64)) -> VarianceRatioResult:
-    """Variance ratios ``VR(h)`` of the increments of ``x`` (overlapping, Lo-MacKinlay)."""
+    """Variance ratios ``VR(h)`` of the increments of ``x`` (overlapping, Lo-MacKinlay).
+
+    ``x`` as in :func:`adf_test`; ``horizons`` are integers ``2 <= h < n // 2``.
+    """
     x = _series(x)
     d1 = np.diff(x)
     var1 = float(np.var(d1))
     if var1 == 0:
         raise ValueError("x: the increments are constant")
-    hs = np.asarray(horizons, dtype=np.int64)
-    if hs.ndim != 1 or hs.size == 0 or (hs < 2).any() or (hs >= x.size // 2).any():
-        raise ValueError(f"horizons: expected integers in [2, {x.size // 2}), got {horizons!r}")
+    if x.size // 2 - 1 < 2:
+        raise ValueError(f"x: need at least 6 points for a horizon of 2, got {x.size}")
+    hs = integer_array("horizons", horizons, 2, x.size // 2 - 1)
     ratio = np.array([float(np.var(x[h:] - x[:-h])) / (h * var1) for h in hs])
     n = d1.size
     z = (ratio - 1.0) / np.sqrt(2.0 * (2 * hs - 1) * (hs - 1) / (3.0 * hs * n))

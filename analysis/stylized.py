@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .common import as_generator, ols_line, real_series
+from .common import as_generator, integer_array, ols_line, power_of_two_scale, real_series
 from .correlations import autocorrelation, cumulative_variance, power_law_fit
 from .results import Result, new_axes
 
@@ -45,33 +45,29 @@ _CLUSTER_LAGS = 3
 
 
 def _lag_tuple(values, n: int, name: str) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(values))
-    if arr.ndim != 1 or arr.size == 0:
-        raise ValueError(f"{name}: expected a non-empty 1-D sequence of integers, got {values!r}")
-    if arr.dtype == bool or not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"{name}: expected integers, got {values!r}")
-    arr = np.unique(arr.astype(np.int64))
-    if arr[0] < 1:
-        raise ValueError(f"{name}: every lag must be >= 1, got {int(arr[0])}")
+    arr = np.unique(integer_array(name, values, 1))
     if arr[-1] >= n:
-        raise ValueError(f"{name}: lag {int(arr[-1])} is past the sample (need lag < n = {n})")
+        raise ValueError(
+            f"{name}: lag {int(arr[-1])} is past the sample (need lag < n = {n}); give shorter "
+            f"{name} or a longer series r"
+        )
     return arr
 
 
+def _unscaled(value: float, e: int, what: str) -> float:
+    try:
+        return math.ldexp(value, e)
+    except OverflowError:
+        raise ValueError(f"r: its {what} exceeds the float64 range; rescale r") from None
+
+
 def _horizons(values, n: int) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(values))
-    if arr.ndim != 1 or arr.size == 0:
-        raise ValueError(f"horizons: expected a non-empty 1-D sequence of integers, "
-                         f"got {values!r}")
-    if arr.dtype == bool or not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"horizons: expected integers, got {values!r}")
-    arr = np.unique(arr.astype(np.int64))
-    if arr[0] < 1:
-        raise ValueError(f"horizons: every horizon must be >= 1, got {int(arr[0])}")
+    arr = np.unique(integer_array("horizons", values, 1))
     if n // int(arr[-1]) < _MIN_BLOCKS:
         raise ValueError(
             f"horizons: horizon {int(arr[-1])} leaves {n // int(arr[-1])} blocks of n = {n} "
-            f"returns; need at least {_MIN_BLOCKS}"
+            f"returns; need at least {_MIN_BLOCKS} (r needs {_MIN_BLOCKS * int(arr[-1])} "
+            f"returns for it), so give horizons up to {n // _MIN_BLOCKS} or a longer series r"
         )
     return arr
 
@@ -278,7 +274,8 @@ def stylized_facts(r, lags=(1, 2, 5, 10), vol_lags=(1, 2, 5, 10, 20, 50, 100),
     Parameters
     ----------
     r : array_like, 1-D
-        Returns, finite, not constant, at least 100 of them.
+        Returns, real and finite, not constant, at least 100 of them (and at least 10 times
+        the largest horizon: 1000 for the default horizons).
     lags : sequence of int
         Lags of the return autocorrelation, each ``1 <= lag < n``.
     vol_lags : sequence of int
@@ -309,16 +306,39 @@ def stylized_facts(r, lags=(1, 2, 5, 10), vol_lags=(1, 2, 5, 10, 20, 50, 100),
     """
     from .tails import tail_index
 
-    r = real_series(r, "r")
+    r = real_series(r, "r", min_size=1)
     n = r.size
     if n < _MIN_LENGTH:
-        raise ValueError(f"r: need at least {_MIN_LENGTH} returns, got {n}")
+        raise ValueError(
+            f"r: need at least {_MIN_LENGTH} returns, got {n} (the tail, decay and beta_1 fits "
+            "have too few points below that)"
+        )
     if r.min() == r.max():
         raise ValueError(f"r: the series is constant (every value is {r[0]!r})")
+    given = dict(lags=lags, vol_lags=vol_lags, horizons=horizons)
+    need = {
+        "lags": int(np.max(integer_array("lags", lags, 1))) + 1,
+        "vol_lags": int(np.max(integer_array("vol_lags", vol_lags, 1))) + 1,
+        "horizons": _MIN_BLOCKS * int(np.max(integer_array("horizons", horizons, 1))),
+    }
+    name = max(need, key=need.get)
+    if n < need[name]:
+        raise ValueError(
+            f"r: need at least {need[name]} returns for {name}={given[name]!r} "
+            + ("(10 blocks of the longest horizon)" if name == "horizons" else
+               "(each lag < n)")
+            + f", got {n}; give a longer series or smaller {name}"
+        )
     lags = _lag_tuple(lags, n, "lags")
     vol_lags = _lag_tuple(vol_lags, n, "vol_lags")
     horizons = _horizons(horizons, n)
     gen = None if rng is None else as_generator(rng)
+    # Every statistic but the mean and the standard deviation is scale-free: a series near
+    # the float64 limits is measured divided by a power of two (exactly), and those two are
+    # multiplied back.
+    e = power_of_two_scale(r, 2.0**200)
+    if e:
+        r = np.ldexp(r, -e)
 
     upper = tail_index(r, tail="upper", k=tail_k, rng=gen)
     lower = tail_index(r, tail="lower", k=tail_k, rng=gen)
@@ -363,8 +383,8 @@ def stylized_facts(r, lags=(1, 2, 5, 10), vol_lags=(1, 2, 5, 10, 20, 50, 100),
 
     return StylizedFacts(
         n=n,
-        mean=float(r.mean()),
-        std=float(r.std(ddof=1)),
+        mean=_unscaled(float(r.mean()), e, "mean"),
+        std=_unscaled(float(r.std(ddof=1)), e, "standard deviation"),
         skewness=float(stats.skew(r, bias=True)),
         excess_kurtosis=float(stats.kurtosis(r, fisher=True, bias=True)),
         skewness_se=math.sqrt(6.0 / n),

@@ -30,7 +30,8 @@ from analysis.correlations import (  # noqa: E402
     power_law_fit,
 )
 
-stattools = pytest.importorskip("statsmodels.tsa.stattools")
+# statsmodels is in the test extra: a missing install must fail, not skip the whole file.
+from statsmodels.tsa import stattools  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

@@ -62,23 +62,45 @@ def test_variance_ratio_separates_walk_from_stationary():
 
 
 @pytest.mark.parametrize("bad, match", [
-    (np.ones(100), "constant"),
-    (np.r_[np.zeros(50), np.nan, np.zeros(49)], "NaN"),
-    (np.arange(5.0), "at least"),
-    (np.zeros((10, 10)), "1-d"),
+    (np.ones(100), "^x: the series is constant"),
+    (np.r_[np.zeros(50), np.nan, np.zeros(49)], "^x: contains NaN or inf"),
+    (np.arange(5.0), "^x: need at least 20 points, got 5"),
+    (np.zeros((10, 10)), r"^x: expected a 1-D array, got shape \(10, 10\)"),
+    (np.arange(30) % 2 == 0, "^x: expected real numbers, got a boolean array"),
+    (np.arange(30) + 1j, "^x: expected real numbers, got a complex array"),
 ])
 def test_bad_series_raise(bad, match):
     with pytest.raises(ValueError, match=match):
         adf_test(bad)
+    with pytest.raises(ValueError, match=match):
+        variance_ratio(bad)
+
+
+def test_scale_free_statistics_of_huge_and_tiny_series():
+    # The t-ratio and the variance ratios do not depend on the unit of x; a series near the
+    # float64 limits used to be "singular" (ADF) or to overflow (variance ratio).
+    x = np.cumsum(np.random.default_rng(3).standard_normal(500))
+    base_t, base_vr = adf_test(x).statistic, variance_ratio(x).ratio
+    for scale in (1e300, 1e-300, 2.0**-1000):
+        assert adf_test(x * scale).statistic == pytest.approx(base_t, rel=1e-9)
+        assert variance_ratio(x * scale).ratio == pytest.approx(base_vr, rel=1e-9)
 
 
 def test_bad_lags_and_horizons_raise():
     x = np.cumsum(np.random.default_rng(1).standard_normal(200))
-    with pytest.raises(ValueError, match="lags"):
+    with pytest.raises(ValueError, match=r"^lags: expected an integer in \[0, 50\], got -1"):
         adf_test(x, lags=-1)
-    with pytest.raises(ValueError, match="lags"):
+    with pytest.raises(ValueError, match=r"^lags: expected an integer in \[0, 50\], got 100"):
         adf_test(x, lags=100)
-    with pytest.raises(ValueError, match="horizons"):
+    with pytest.raises(ValueError, match="^lags: expected an integer, got True"):
+        adf_test(x, lags=True)
+    with pytest.raises(ValueError, match=r"^horizons: every value must be an integer in \[2, 99\]"):
         variance_ratio(x, horizons=(1,))
-    with pytest.raises(ValueError, match="horizons"):
+    with pytest.raises(ValueError, match=r"^horizons: .* got 150"):
         variance_ratio(x, horizons=(150,))
+    with pytest.raises(ValueError, match="^horizons: expected integers, got 2.5"):
+        variance_ratio(x, horizons=(2.5,))
+    with pytest.raises(ValueError, match="^horizons: expected integers, got True"):
+        variance_ratio(x, horizons=(True, 4))
+    with pytest.raises(ValueError, match=r"^horizons: .* got 18446744073709551615"):
+        variance_ratio(x, horizons=np.array([2**64 - 1], dtype=np.uint64))

@@ -46,6 +46,27 @@ def sv_aggregated_kurtosis(h, phi, var_h):
     return 3 * var_sum / h**2
 
 
+def kurtosis_stderr(x, batches=20):
+    """Standard error of the sample excess kurtosis of a stationary ``x``, from the data.
+
+    Delta method: the estimator is, to first order, the mean of the influence function
+    ``(d^4 - m4)/m2^2 - 2 m4 (d^2 - m2)/m2^3 - 4 m3 d/m2^2`` (``d = x - mean``); its variance
+    under serial dependence is estimated by batch means over ``batches`` contiguous batches.
+    """
+    d = x - x.mean()
+    m2, m3, m4 = np.mean(d**2), np.mean(d**3), np.mean(d**4)
+    infl = (d**4 - m4) / m2**2 - 2 * m4 * (d**2 - m2) / m2**3 - 4 * m3 * d / m2**2
+    means = infl[: infl.size // batches * batches].reshape(batches, -1).mean(axis=1)
+    return means.std(ddof=1) / math.sqrt(batches)
+
+
+def test_sv_aggregated_kurtosis_is_the_gaussian_limit_and_the_marginal():
+    # The helper itself against two known values: h = 1 is the marginal 3(e^s2 - 1), and
+    # without persistence (phi = 0) the sum of h i.i.d. returns has kurtosis kappa / h.
+    assert sv_aggregated_kurtosis(1, 0.9, 0.5) == pytest.approx(3 * (math.exp(0.5) - 1))
+    assert sv_aggregated_kurtosis(10, 0.0, 0.5) == pytest.approx(3 * (math.exp(0.5) - 1) / 10)
+
+
 @pytest.fixture(scope="module")
 def gaussian_facts():
     n = 20_000
@@ -101,8 +122,13 @@ def test_stochastic_volatility(sv_facts):
     np.testing.assert_array_equal(f.horizons, [1, 10, 100])
     np.testing.assert_array_equal(f.aggregated_blocks, n // f.horizons)
     assert np.all(np.diff(f.aggregated_kurtosis) < 0)
-    theory = [sv_aggregated_kurtosis(h, phi, var_h) for h in f.horizons]
-    assert theory[0] > theory[1] > theory[2]
+    # Against the exact value, within 5 standard errors estimated from the data (influence
+    # function of the kurtosis, batch means for the dependence between blocks).
+    for h, measured in zip(f.horizons, f.aggregated_kurtosis):
+        blocks = n // h
+        sums = r[: blocks * h].reshape(blocks, h).sum(axis=1)
+        theory = sv_aggregated_kurtosis(h, phi, var_h)
+        assert abs(measured - theory) < 5 * kurtosis_stderr(sums), (h, measured, theory)
     assert f.aggregated_kurtosis[0] == f.excess_kurtosis
 
 
@@ -184,16 +210,18 @@ def test_summary_and_plot(sv_facts, gaussian_facts):
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(lags=(0, 1)), "lags"),
-    (dict(lags=(1, 5000)), "past the sample"),
-    (dict(lags=()), "lags"),
-    (dict(lags=(1.5,)), "integers"),
-    (dict(vol_lags=(1, 4000)), "past the sample"),
-    (dict(vol_lags=(-1,)), "vol_lags"),
-    (dict(horizons=(0, 10)), "horizons"),
-    (dict(horizons=(1, 500)), "blocks"),
-    (dict(horizons=(2.0,)), "integers"),
-    (dict(tail_k=10_000), "k"),
+    (dict(lags=(0, 1)), "^lags: every value must be an integer >= 1, got 0"),
+    (dict(lags=(1, 5000)), r"^r: need at least 5001 returns for lags=\(1, 5000\) .*got 2000"),
+    (dict(lags=()), "^lags: expected a non-empty 1-D sequence of integers"),
+    (dict(lags=(1.5,)), "^lags: expected integers, got 1.5"),
+    (dict(lags=(True, 2)), "^lags: expected integers, got True"),
+    (dict(vol_lags=(1, 4000)), "^r: need at least 4001 returns for vol_lags=.*got 2000"),
+    (dict(vol_lags=(-1,)), "^vol_lags: every value must be an integer >= 1, got -1"),
+    (dict(horizons=(0, 10)), "^horizons: every value must be an integer >= 1, got 0"),
+    (dict(horizons=(1, 500)), "^r: need at least 5000 returns for horizons=.*10 blocks"),
+    (dict(horizons=(2.0,)), "^horizons: expected integers, got 2.0"),
+    (dict(horizons=np.array([2**64 - 1], dtype=np.uint64)), "^horizons: .*18446744073709551615"),
+    (dict(tail_k=10_000), r"^k: must satisfy 1 <= k < number of positive tail values"),
 ])
 def test_bad_arguments(kwargs, message):
     r = np.random.default_rng(9).standard_normal(2000)
@@ -208,8 +236,27 @@ def test_bad_series():
         stylized_facts(np.r_[np.ones(200), np.nan], rng=0)
     with pytest.raises(ValueError, match="constant"):
         stylized_facts(np.full(500, 0.1), rng=0)
-    with pytest.raises(ValueError, match="at least 100"):
+    with pytest.raises(ValueError, match="^r: need at least 100 returns, got 50"):
         stylized_facts(np.arange(50.0), rng=0)
+    # The default horizons (1, 10, 100) need ten blocks of 100: the message says so.
+    with pytest.raises(ValueError, match=r"^r: need at least 1000 returns for horizons=\(1, 10, 100\)"):
+        stylized_facts(np.random.default_rng(0).standard_normal(500), rng=0)
+    with pytest.raises(ValueError, match="^r: expected real numbers, got a boolean array"):
+        stylized_facts(np.arange(2000) % 3 == 0, rng=0)
+    with pytest.raises(ValueError, match="^r: expected real numbers, got a complex array"):
+        stylized_facts(np.arange(2000) * 1j, rng=0)
+
+
+def test_huge_and_tiny_series_give_the_scale_free_facts():
+    r = stochastic_volatility(5000, 0.9, 0.5, 12)
+    base = stylized_facts(r, rng=1)
+    for scale in (1e300, 1e-300):
+        f = stylized_facts(r * scale, rng=1)
+        assert f.std == pytest.approx(base.std * scale, rel=1e-12)
+        assert f.excess_kurtosis == pytest.approx(base.excess_kurtosis, rel=1e-9)
+        assert f.beta_1 == pytest.approx(base.beta_1, rel=1e-9)
+        assert f.tail_upper == pytest.approx(base.tail_upper, rel=1e-9)
+        np.testing.assert_allclose(f.vol_acf, base.vol_acf, rtol=1e-9)
 
 
 def test_rng_required_for_the_bootstraps():
