@@ -20,8 +20,10 @@ run still diverge, the child builds a new market with the next seed and carries 
 the row counts such restarts. The cost of a step depends on the number of active traders, not
 on the values they trade.
 
-Timings are medians over ``repeats`` consecutive runs of the same market in one process; the
-machine is shared, so compare the rows of one table, not tables of different days.
+Timings are medians over ``repeats`` consecutive runs of the same market in one process, in
+wall time and in the process's CPU time (on a busy shared machine a process can get half a
+core, which doubles its wall time but not its CPU time); compare the rows of one table, not
+tables of different days.
 """
 
 from __future__ import annotations
@@ -99,17 +101,19 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
     t1 = time.perf_counter()
     advance(1)  # the compiled engine compiles or loads its cache here
     first = time.perf_counter() - t1
-    times = []
+    times, cpu_times = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         advance(steps)
         times.append(time.perf_counter() - t)
+        cpu_times.append(time.process_time() - cpu)
     med = statistics.median(times)
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {
         "impl": impl, "traders": n_traders, "capital": c, "activity": ACTIVITY,
         "steps_per_repeat": steps, "repeats": repeats,
         "us_per_step": med / steps * 1e6,
+        "cpu_us_per_step": statistics.median(cpu_times) / steps * 1e6,
         "trader_steps_per_s": n_traders * steps / med,
         "build_s": build, "first_step_s": first,
         "peak_rss_mb": rss1 / 1024, "rss_growth_mb": (rss1 - rss0) / 1024,
@@ -187,11 +191,14 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
 
 def print_table(result: dict) -> None:
     print()
-    print(f"{'engine':<11}{'traders':>10}{'us/step':>13}{'trader-steps/s':>16}"
+    print(f"{'engine':<11}{'traders':>10}{'us/step':>13}{'cpu us/step':>13}{'trader-steps/s':>16}"
           f"{'peak RSS MB':>13}{'build s':>9}")
     for r in result["rows"]:
         print(f"{r['impl']:<11}{r['traders']:>10,}{r['us_per_step']:>13.3f}"
-              f"{r['trader_steps_per_s']:>16.3e}{r['peak_rss_mb']:>13.1f}{r['build_s']:>9.2f}")
+              f"{r['cpu_us_per_step']:>13.3f}{r['trader_steps_per_s']:>16.3e}"
+              f"{r['peak_rss_mb']:>13.1f}{r['build_s']:>9.2f}")
+    print("(us/step: wall time; cpu us/step: this process's CPU time, which other load on a "
+          "shared machine inflates less)")
     c = result["compile"]
     print(f"\ncompiled engine, first step in a new process: {c['cold_first_step_s']:.2f} s with "
           f"an empty numba cache, {c['cached_first_step_s']:.2f} s reusing it")
