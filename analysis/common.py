@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["as_generator", "check_integer", "integer_array", "real_series", "power_of_two_scale",
+__all__ = ["as_generator", "check_integer", "integer_array", "real_array", "real_series", "power_of_two_scale",
            "ols_line", "jsonable"]
 
 
@@ -93,20 +93,44 @@ def power_of_two_scale(x: np.ndarray, limit: float = 2.0**400) -> int:
     return math.frexp(top)[1]
 
 
+def real_array(x, name: str = "x") -> np.ndarray:
+    """``x`` as a float64 array of any shape, refusing what is not real numbers.
+
+    Complex input would lose its imaginary part and booleans are not a series of numbers;
+    strings (which numpy would parse) and other objects are refused too. Checked on the dtype
+    numpy infers for ``x``, so a list is judged like the array it makes.
+    """
+    probe = x if isinstance(x, np.ndarray) else None
+    if probe is None:
+        try:
+            probe = np.asarray(x)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name}: expected an array of real numbers ({exc})") from None
+    kind = probe.dtype.kind
+    if kind == "c":
+        raise ValueError(f"{name}: expected real numbers, got a complex array")
+    if kind == "b":
+        raise ValueError(f"{name}: expected real numbers, got a boolean array")
+    if kind == "O":
+        for v in probe.ravel().tolist():
+            if isinstance(v, (bool, np.bool_, complex)) or not isinstance(v, numbers.Real):
+                raise ValueError(f"{name}: expected real numbers, got {v!r}")
+    elif kind not in "iuf":
+        raise ValueError(f"{name}: expected real numbers, got an array of dtype {probe.dtype}")
+    try:
+        return np.asarray(probe, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"{name}: expected an array of real numbers ({exc})") from None
+
+
 def real_series(x, name: str = "x", min_size: int = 2) -> np.ndarray:
     """Return ``x`` as a finite 1-D float64 array of at least ``min_size`` real numbers.
 
     Complex and boolean input is refused rather than silently converted (a complex array
-    would lose its imaginary part, a boolean one is not a series of numbers).
+    would lose its imaginary part, a boolean one is not a series of numbers); see
+    :func:`real_array`.
     """
-    if np.iscomplexobj(x):
-        raise ValueError(f"{name}: expected real numbers, got a complex array")
-    if isinstance(x, np.ndarray) and x.dtype == np.bool_:
-        raise ValueError(f"{name}: expected real numbers, got a boolean array")
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected a 1-D array of real numbers ({exc})") from None
+    arr = real_array(x, name)
     if arr.ndim != 1:
         raise ValueError(f"{name}: expected a 1-D array, got shape {arr.shape}")
     if arr.size == 0:

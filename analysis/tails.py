@@ -74,11 +74,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .common import as_generator
+from .common import as_generator, real_array
 from .results import Result, new_axes
 
 __all__ = [
     "TAILS",
+    "MAX_N_BOOT",
     "HillResult",
     "AltHillResult",
     "DoubleBootstrapDiagnostics",
@@ -99,6 +100,9 @@ _TAIL_LABEL = {"abs": "|x|", "upper": "x", "lower": "-x"}
 #: Search range of the double bootstrap: k <= max(min(n_j - 1, _DB_MIN_SEARCH), n_j ** this).
 _DB_SEARCH_EXPONENT = 0.8
 _DB_MIN_SEARCH = 1000
+#: Most bootstrap resamples per stage: each costs O(K log K) with K up to about 1000 here, so
+#: the bound is about a minute; the choice of ``k`` settles with a few hundred.
+MAX_N_BOOT = 100_000
 #: Plotting at most this many points of a curve (log- or linearly spaced).
 _MAX_PLOT_POINTS = 4000
 #: 97.5% standard normal quantile, for the pointwise 95% bands.
@@ -111,14 +115,7 @@ _Z95 = 1.959963984540054
 
 
 def _as_sample(x) -> np.ndarray:
-    if np.iscomplexobj(x):
-        raise ValueError("x: expected real numbers, got a complex array")
-    if isinstance(x, np.ndarray) and x.dtype == np.bool_:
-        raise ValueError("x: expected real numbers, got a boolean array")
-    try:
-        arr = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"x: expected a one-dimensional array of numbers, got {x!r}") from None
+    arr = real_array(x, "x")
     if arr.ndim != 1:
         raise ValueError(f"x: expected a one-dimensional array, got shape {arr.shape}")
     if arr.size == 0:
@@ -136,7 +133,7 @@ def _as_sample(x) -> np.ndarray:
 
 
 def _check_tail(tail) -> str:
-    if tail not in TAILS:
+    if not isinstance(tail, str) or tail not in TAILS:
         raise ValueError(f"tail: expected one of {TAILS}, got {tail!r}")
     return tail
 
@@ -486,11 +483,7 @@ def alternative_hill(x, thetas=None, tail: str = "abs") -> AltHillResult:
         keep = _ceil_power(n, grid) <= y.size - 1
         theta = grid[keep]
     else:
-        try:
-            theta = np.asarray(thetas, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"thetas: expected an array of numbers, got {thetas!r}") from None
-        theta = np.atleast_1d(theta)
+        theta = np.atleast_1d(real_array(thetas, "thetas"))
         if theta.ndim != 1 or theta.size == 0:
             raise ValueError(f"thetas: expected a non-empty 1-D array, got shape {theta.shape}")
         bad = ~np.isfinite(theta) | (theta < 0) | (theta > 1)
@@ -779,7 +772,8 @@ def tail_index(x, tail: str = "abs", k: int | None = None, method: str = "double
         Source of the bootstrap resamples: required by the double bootstrap; with any method it
         also gives :attr:`TailIndexResult.bootstrap_stderr`.
     n_boot : int
-        Resamples per bootstrap stage (and for the bootstrap standard error).
+        Resamples per bootstrap stage (and for the bootstrap standard error), at most
+        :data:`MAX_N_BOOT`.
     epsilon : float
         The first resample size is ``floor(n_tail ** (1 - epsilon))``, ``0 < epsilon < 1/2``.
 
@@ -794,8 +788,11 @@ def tail_index(x, tail: str = "abs", k: int | None = None, method: str = "double
         without ``rng``, or with too few tail values.
     """
     y, n = _tail_values(x, tail)
-    if isinstance(n_boot, bool) or not isinstance(n_boot, numbers.Integral) or n_boot < 2:
-        raise ValueError(f"n_boot: expected an integer >= 2, got {n_boot!r}")
+    if isinstance(n_boot, (bool, np.bool_)) or not isinstance(n_boot, numbers.Integral) \
+            or not 2 <= n_boot <= MAX_N_BOOT:
+        raise ValueError(
+            f"n_boot: expected an integer in [2, {MAX_N_BOOT}] (MAX_N_BOOT), got {n_boot!r}"
+        )
     gen = None if rng is None else as_generator(rng)
     top = _TopOrder(y)
     diag = None

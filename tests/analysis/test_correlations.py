@@ -505,3 +505,33 @@ def test_bad_fit_options():
     gc = generalized_correlation(white_noise(1000, 32), 1.0, [1, 2])
     with pytest.raises(ValueError, match="at least 3"):
         gc.fit()
+
+
+def test_autocorrelation_is_scale_free_near_the_float64_limits():
+    # x * 1e200 used to square to inf and report NaN lags as "outside the band: 36 of 36".
+    x = np.random.default_rng(120).standard_normal(4000)
+    base = autocorrelation(x)
+    for scale in (1e200, 1e300, 1e-200, 1e-300):
+        res = autocorrelation(x * scale)
+        np.testing.assert_allclose(res.acf, base.acf, rtol=0, atol=1e-12)
+        assert int((~res.inside_band[1:]).sum()) == int((~base.inside_band[1:]).sum())
+        np.testing.assert_allclose(autocorrelation(x * scale, q=3).acf,
+                                   autocorrelation(x, q=3).acf, rtol=0, atol=1e-12)
+
+
+def test_scaled_correlations_are_exact_or_refused():
+    x = np.random.default_rng(121).standard_normal(2000)
+    # 2**400 is exact: C_1 scales by 2**800 and delta_1 by 2**800 (still inside float64).
+    big = 2.0**400
+    np.testing.assert_allclose(generalized_correlation(x * big).c,
+                               generalized_correlation(x).c * big**2, rtol=1e-12)
+    np.testing.assert_allclose(cumulative_variance(x * big).delta,
+                               cumulative_variance(x).delta * big**2, rtol=1e-12)
+    assert cumulative_variance(x * big).fit().beta == pytest.approx(
+        cumulative_variance(x).fit().beta, rel=1e-9)
+    # Beyond the float64 range the answer is a ValueError naming x, not inf or NaN.
+    for f in (generalized_correlation, cumulative_variance):
+        with pytest.raises(ValueError, match=r"^x: .* is outside the float64 range for q = 1"):
+            f(x * 1e200)
+        with pytest.raises(ValueError, match=r"^x: .* is outside the float64 range for q = 1"):
+            f(x * 1e-200)

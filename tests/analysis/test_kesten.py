@@ -362,8 +362,43 @@ def test_bad_parameters(kwargs, match):
 
 @pytest.mark.parametrize("k", [0, -1.0, float("nan"), [1.0, 0.0]])
 def test_bad_moment_orders(k):
-    with pytest.raises(ValueError, match="k"):
+    with pytest.raises(ValueError, match="^k: moment orders must be finite and > 0, got "):
         binomial_moment(k, 10, 0.5)
+
+
+def test_k_max_is_bounded_and_named():
+    # k_max = 10**9 used to run for many minutes (one pass over the law per order).
+    with pytest.raises(ValueError, match=r"^k_max: expected an integer in \[1, 100\] "
+                                         r"\(MAX_K_MAX.*got 1000000000"):
+        kesten_exponent(1000, 9.5e-3, 0.1, k_max=10**9)
+    with pytest.raises(ValueError, match=r"^k_max: .*got True"):
+        moment_intervals(1000, 9.5e-3, k_max=True)
+
+
+def test_tiny_p_gives_the_exponent_of_the_rare_active_steps():
+    # p = 1e-300: P(K = 0) rounds to 1 but P(K > 0) = N p. The root is where the best
+    # single atom, P(K = i) (alpha i)^s = 1, balances; for alpha = 10, N = 1000 the i = 1
+    # atom alone gives s = -log(N p) / log(alpha) = 297 (the others are far lower).
+    res = kesten_exponent(1000, 1e-300, 10.0)
+    assert res.mu == pytest.approx(-math.log(1000 * 1e-300) / math.log(10.0), rel=1e-6)
+    assert res.prob_zero == 1.0
+    assert binomial_moment(1, 1000, 1e-300) == pytest.approx(1e-297, rel=1e-12)
+
+
+def test_huge_alpha_gives_inf_moments_without_warnings():
+    # alpha = 1e300: E[alpha_n^k] overflows for k >= 2 (reported inf); mu is tiny but exact:
+    # E[alpha_n^s] = 1 near s = -log P(K > 0) / E[log alpha_n | K > 0].
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = kesten_exponent(1000, 9.5e-3, 1e300)
+    assert res.moments[0] == pytest.approx(1e300 * 1000 * 9.5e-3)
+    assert np.all(np.isinf(res.moments[1:]))
+    q0 = (1 - 9.5e-3) ** 1000
+    assert 0 < res.mu < 2 * -math.log1p(-q0) / math.log(1e300)
+    with pytest.raises(ValueError, match=r"^alpha: the largest alpha_n = alpha \* N"):
+        kesten_exponent(10**6, 0.5, 1e305)
 
 
 @pytest.mark.parametrize(
@@ -424,5 +459,5 @@ def test_prediction_bad_input():
         predicted_autocorrelation(1.5, 10, 0.3, 0.1)
     with pytest.raises(ValueError, match="sigma_eta"):
         predicted_variance(10, 0.3, 0.1, -1.0)
-    with pytest.raises(ValueError, match="n"):
+    with pytest.raises(ValueError, match="^n: got 3 but 4 per-investor values"):
         predicted_variance(3, np.full(4, 0.3), np.full(4, 0.1), 0.1)

@@ -161,14 +161,27 @@ def test_double_bootstrap_on_student_t_is_within_its_error_plus_the_known_bias(n
     assert res.alpha == pytest.approx(hill_estimator(x, res.k), rel=1e-12)
 
 
-def test_double_bootstrap_formula_for_k0():
-    x = np.random.default_rng(40).standard_t(3, 50_000)
-    d = tail_index(x, rng=41).bootstrap
-    l1, ln1 = math.log(d.k1), math.log(d.n1)
-    k0 = d.k1**2 / d.k2 * (l1 / (2 * ln1 - l1)) ** (2 * (ln1 - l1) / ln1)
-    assert d.k0_raw == pytest.approx(k0)
-    assert d.rho == pytest.approx(l1 / (2 * l1 - 2 * ln1))
-    assert d.k1 == np.argmin(d.criterion1) + 1 and d.k2 == np.argmin(d.criterion2) + 1
+def test_double_bootstrap_k0_and_rho_on_a_hand_computed_case(monkeypatch):
+    # Known truth instead of the formula restated: with n = 10**5 tail values and
+    # epsilon = 0.2 the resample sizes are n1 = 10**4 and n2 = 10**3; make the two criteria
+    # bottom out at k1 = 100 and k2 = 10. Then log k1 / (2 log n1 - log k1) = 2/6 = 1/3, the
+    # exponent 2 (log n1 - log k1) / log n1 is 1, so k0 = 100**2 / 10 * 1/3 = 333.33 and
+    # rho = log k1 / (2 log k1 - 2 log n1) = 2 / (4 - 8) = -1/2.
+    minima = {10**4: 100, 10**3: 10}
+
+    def criterion(rng, top, m, n_boot):
+        q = np.ones(tails._search_limit(m))
+        q[minima[m] - 1] = 0.0
+        return q
+
+    monkeypatch.setattr(tails, "_db_criterion", criterion)
+    x = np.random.default_rng(40).pareto(2.0, 10**5) + 1.0
+    res = tail_index(x, rng=41, epsilon=0.2)
+    d = res.bootstrap
+    assert (d.n1, d.n2, d.k1, d.k2) == (10**4, 10**3, 100, 10)
+    assert d.k0_raw == pytest.approx(1000 / 3, rel=1e-12)
+    assert d.rho == pytest.approx(-0.5, rel=1e-12)
+    assert res.k == 333 and res.method == "double_bootstrap"
 
 
 def test_double_bootstrap_is_reproducible_from_its_seed():
@@ -287,6 +300,11 @@ def test_results_summarise_and_plot():
         ([2.0, 2.0, 2.0], "constant"),
         (np.ones((3, 3)), "one-dimensional"),
         ([-1.0, -2.0, 0.0], "positive values"),
+        (np.array([True, False, True]), "^x: expected real numbers, got a boolean array"),
+        ([True, False, True], "^x: expected real numbers, got a boolean array"),
+        (np.array([1.0, 2.0, 3.0]) + 1j, "^x: expected real numbers, got a complex array"),
+        (["1.0", "2.0", "3.0"], "^x: expected real numbers, got an array of dtype <U3"),
+        ([1.0, None, 2.0], "^x: expected real numbers, got None"),
     ],
 )
 def test_bad_samples(x, match):
@@ -297,8 +315,12 @@ def test_bad_samples(x, match):
 def test_bad_k_tail_and_options():
     x = np.random.default_rng(100).standard_t(3, 500)
     n_tail = 500
-    for k in (0, -1, n_tail, 1.5, True, "3"):
-        with pytest.raises(ValueError, match="k"):
+    for k in (1.5, True, "3", None):
+        with pytest.raises(ValueError, match=f"^k: expected an integer, got {k!r}"):
+            hill_estimator(x, k)
+    for k in (0, -1, n_tail):
+        with pytest.raises(ValueError, match=r"^k: must satisfy 1 <= k < number of positive "
+                                             rf"tail values \(500\), got {k}"):
             hill_estimator(x, k)
     with pytest.raises(ValueError, match="k_max"):
         hill_estimates(x, k_max=n_tail)
@@ -314,8 +336,14 @@ def test_bad_k_tail_and_options():
         tail_index(x)
     with pytest.raises(ValueError, match="rng"):
         tail_index(x, rng=1.5)
-    with pytest.raises(ValueError, match="n_boot"):
+    with pytest.raises(ValueError, match=r"^n_boot: expected an integer in \[2, 100000\]"):
         tail_index(x, rng=1, n_boot=1)
+    with pytest.raises(ValueError, match=r"^n_boot: .*\(MAX_N_BOOT\), got 1000000000"):
+        tail_index(x, rng=1, n_boot=10**9)
+    with pytest.raises(ValueError, match="^thetas: expected real numbers, got a boolean"):
+        alternative_hill(x, thetas=np.array([True, False]))
+    with pytest.raises(ValueError, match="^tail: expected one of"):
+        hill_estimates(x, tail=["abs"])
     with pytest.raises(ValueError, match="epsilon"):
         tail_index(x, rng=1, epsilon=0.5)
     with pytest.raises(ValueError, match="n2"):
@@ -341,3 +369,14 @@ def test_double_bootstrap_failure_falls_back_to_sqrt_and_says_so(monkeypatch):
     assert res.k == math.isqrt(x.size)
     assert res.method.startswith("sqrt (double bootstrap rejected")
     assert res.bootstrap is not None
+
+
+def test_every_estimate_is_scale_free_even_near_the_float64_limits():
+    # 1/H depends on ratios only: a sample of size 1e300 or 1e-300 gives the same index.
+    x = np.random.default_rng(110).pareto(3.0, 5000) + 1.0
+    base = tail_index(x, rng=1, n_boot=20)
+    for scale in (1e300, 1e-300):
+        res = tail_index(x * scale, rng=1, n_boot=20)
+        assert res.k == base.k and res.alpha == pytest.approx(base.alpha, rel=1e-9)
+        assert alternative_hill(x * scale).alpha == pytest.approx(alternative_hill(x).alpha,
+                                                                  rel=1e-9)

@@ -411,9 +411,9 @@ def test_bad_input_raises_value_error():
 
 def test_spectrum_bad_input_raises_value_error():
     pop = build_population(**REFERENCE_POPULATIONS["mixed"])  # dimension 5
-    with pytest.raises(ValueError, match="k"):
+    with pytest.raises(ValueError, match=r"^k: expected an integer in \[1, 5\], got 0"):
         lyapunov_spectrum(pop, 10, rng=0, k=0)
-    with pytest.raises(ValueError, match="k"):
+    with pytest.raises(ValueError, match=r"^k: expected an integer in \[1, 5\], got 6"):
         lyapunov_spectrum(pop, 10, rng=0, k=6)
     with pytest.raises(ValueError, match="reorthonormalize_every"):
         lyapunov_spectrum(pop, 10, rng=0, reorthonormalize_every=0)
