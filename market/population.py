@@ -294,6 +294,8 @@ def _lags(value, n_trend, rng) -> np.ndarray:
             raise ValueError(f"lag: range (min, max) needs min <= max, got {value!r}")
         if n_trend == 0:
             return np.empty(0, dtype=np.int64)
+        if rng is None:
+            raise ValueError("rng: a lag range needs a generator to draw the lags from")
         return rng.integers(int(lo), int(hi) + 1, size=n_trend, dtype=np.int64)
     if _is_scalar(value):
         # Checked as one value, so that a bad lag fails even without trend followers.
@@ -391,8 +393,6 @@ def build_population(
 
     if isinstance(lag, Mapping):
         raise ValueError("lag: only trend followers have a lag; give it without a per-kind mapping")
-    if isinstance(lag, tuple) and len(lag) == 2 and n_trend and rng is None:
-        raise ValueError("rng: a lag range needs a generator to draw the lags from")
     lags = np.zeros(n_value + n_trend, dtype=np.int64)
     lags[n_value:] = _lags(lag, n_trend, None if rng is None else as_generator(rng))
 

@@ -453,3 +453,43 @@ def test_critical_point_bad_input_raises_value_error():
     # Stable even with everyone active: no critical activity in (0, 1].
     with pytest.raises(ValueError, match="p = 1"):
         critical_activity(2, 2, 0.05, 1, steps=1000, rng=0)
+
+
+def test_costs_are_bounded_and_stated_before_anything_runs():
+    from market.lyapunov import MAX_CHECKPOINTS, MAX_STEPS, MAX_TANGENT_ENTRIES
+
+    pop = build_population(2, 2, activity=0.5, lag=3)
+    # 10**13 steps used to fail with a MemoryError after allocating the checkpoints.
+    with pytest.raises(ValueError, match=r"^steps: 10000000000000 steps would take about "
+                                         r"[0-9.]+ days .*\(MAX_STEPS\)"):
+        largest_lyapunov(pop, steps=10**13, rng=0)
+    with pytest.raises(ValueError, match=r"^transient: .*\(MAX_STEPS\)"):
+        largest_lyapunov(pop, steps=10, transient=MAX_STEPS + 1, rng=0)
+    with pytest.raises(ValueError, match=r"^renormalize_every: 10 with steps = 1000000000 keeps "
+                                         r"100000000 points .*use renormalize_every >= 100"):
+        largest_lyapunov(pop, steps=10**9, renormalize_every=10, rng=0)
+    with pytest.raises(ValueError, match=rf"^batches: expected an integer in \[1, "
+                                         rf"{MAX_CHECKPOINTS}\]"):
+        largest_lyapunov(pop, steps=10**9, batches=MAX_CHECKPOINTS + 1, rng=0)
+    with pytest.raises(ValueError, match=r"^steps: .*\(MAX_STEPS\)"):
+        lyapunov_spectrum(pop, steps=10**13, rng=0)
+    with pytest.raises(ValueError, match=r"^steps: .*\(MAX_STEPS\)"):
+        critical_capital(2, 2, 0.5, 3, steps=10**13, rng=0)
+    with pytest.raises(ValueError, match=r"^steps: .*\(MAX_STEPS\)"):
+        critical_activity(2, 2, 0.1, 3, steps=10**13, rng=0)
+    wide = build_population(0, 1, lag=MAX_TANGENT_ENTRIES // 40)
+    with pytest.raises(ValueError, match=r"^k: 50 tangent vectors .*\(MAX_TANGENT_ENTRIES\)"):
+        lyapunov_spectrum(wide, steps=10, k=50, rng=0)
+
+
+def test_default_renormalisation_keeps_memory_bounded(monkeypatch):
+    # The default period grows with steps so that at most MAX_CHECKPOINTS points are kept
+    # (bound lowered here so that the test runs in milliseconds).
+    import market.lyapunov as ml
+
+    monkeypatch.setattr(ml, "MAX_CHECKPOINTS", 1000)
+    pop = build_population(1, 0, capital=0.5, activity=1.0)
+    res = largest_lyapunov(pop, steps=10**6, rng=0, transient=0)
+    assert res.renormalize_every == 1000
+    assert res.running_steps.size == 1000
+    assert res.exponent == pytest.approx(math.log(0.5), abs=1e-12)

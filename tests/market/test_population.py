@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from market import Population, as_generator, build_population
-from market.population import KIND_KEYS
+from market.population import KIND_KEYS, MAX_LAG, MAX_TRADERS
 
 
 def test_population_properties():
@@ -46,13 +46,91 @@ def test_inputs_are_copied():
 
 
 def test_lag_range_needs_a_generator():
-    with pytest.raises(ValueError, match="^rng"):
+    with pytest.raises(ValueError, match="^rng: a lag range needs a generator"):
         build_population(1, 3, lag=(1, 5))
     # No trend followers: nothing to draw, no generator needed.
     assert build_population(3, 0, lag=(1, 5)).lag.tolist() == [0, 0, 0]
-    g1, g2 = np.random.default_rng(8), np.random.default_rng(8)
-    pop = build_population(1, 50, lag=(2, 6), rng=g1)
-    assert np.array_equal(pop.lag[1:], g2.integers(2, 7, size=50))
+
+
+def test_lag_range_is_uniform_on_both_ends_and_reproducible():
+    n = 6000
+    pop = build_population(1, n, lag=(2, 6), rng=8)
+    lags = pop.lag[1:]
+    assert pop.lag[0] == 0 and lags.dtype == np.int64
+    assert build_population(1, n, lag=(2, 6), rng=np.random.default_rng(8)) == pop
+    counts = np.bincount(lags, minlength=7)
+    assert counts[:2].sum() == 0 and counts[2:].min() > 0  # both ends included, nothing else
+    # Uniform on 2..6: Pearson's chi-square with 4 degrees of freedom stays below 33.4, its
+    # 1 - 1e-6 quantile, except with probability 1e-6 (a biased draw would exceed it).
+    expected = n / 5
+    chi2 = float(np.sum((counts[2:] - expected) ** 2 / expected))
+    assert chi2 < 33.4
+    # Another seed gives other lags (the draw is not a fixed pattern).
+    assert build_population(1, n, lag=(2, 6), rng=9) != pop
+
+
+@pytest.mark.parametrize("lag, message", [
+    ((1, 10**20), r"^lag: range bounds must be integers in \[1, 1000000\] \(MAX_LAG\), "
+                  r"got \(1, 100000000000000000000\)"),
+    (2**63, r"^lag: expected an integer in \[1, 1000000\] .*got 9223372036854775808$"),
+    (1e19, r"^lag: expected an integer number of steps in \[1, 1000000\], got 1e\+19 "
+           r"\(float\)"),
+    ([2**53 + 1] * 3, r"^lag: .*got 9007199254740993 \(trend follower 0\)"),
+    (2.0, r"^lag: expected an integer number of steps .*got 2.0 \(float\)"),
+    ([1, 2, 3.0], r"^lag: .*got 3.0 \(float\) \(trend follower 2\)"),
+    (np.array([1.0, 2.0, 3.0]), "^lag: expected integers, got an array of dtype float64"),
+    (10**8, r"^lag: expected an integer in \[1, 1000000\] \(MAX_LAG.*got 100000000"),
+    (True, r"^lag: .*got True \(bool\)"),
+    ([1, True, 2], r"^lag: .*got True \(bool\) \(trend follower 1\)"),
+    (np.array([1, 2, 2**64 - 1], dtype=np.uint64), r"^lag: .*got 18446744073709551615"),
+    ("3", "^lag: expected an integer in"),
+    ([[1, 2, 3]], "^lag: a per-agent sequence must have one entry per trend follower"),
+])
+def test_lags_are_exact_integers_quoted_as_given(lag, message):
+    with pytest.raises(ValueError, match=message):
+        build_population(1, 3, lag=lag)
+
+
+def test_lags_up_to_max_lag_are_kept_exactly():
+    assert MAX_LAG == 10**6
+    pop = build_population(0, 3, lag=[MAX_LAG, np.int32(7), np.uint64(2)])
+    assert pop.lag.tolist() == [MAX_LAG, 7, 2] and pop.max_lag == MAX_LAG
+    assert build_population(0, 2, lag=np.array([3, 4], dtype=np.uint8)).lag.tolist() == [3, 4]
+    assert build_population(0, 2, lag=(MAX_LAG, MAX_LAG), rng=1).lag.tolist() == [MAX_LAG] * 2
+
+
+@pytest.mark.parametrize("name", ["capital", "activity"])
+@pytest.mark.parametrize("value, message", [
+    ([True] * 20, "got True at index 0"),
+    ([0.5] * 19 + [False], "got False at index 19"),
+    (np.ones(20, dtype=bool), "got an array of dtype bool"),
+    (np.full(20, 0.5) + 0j, "got an array of dtype complex128"),
+    (["0.5"] * 20, "got '0.5' at index 0"),
+    (True, "got True"),
+    (np.bool_(True), "got (np.)?True"),
+    (np.array(True), r"got array\(True\)"),
+    (0.5 + 0j, r"got \(0.5\+0j\)"),
+    ({"value": [True] * 10, "trend": 0.5}, r"\['value'\]: expected .*got True at index 0"),
+])
+def test_capital_and_activity_are_real_numbers(name, value, message):
+    with pytest.raises(ValueError, match=f"^{name}.*{message}"):
+        build_population(10, 10, **{name: value})
+
+
+def test_numbers_beyond_float64_are_named():
+    with pytest.raises(ValueError, match=r"^capital: .*got 10{400} \(too large\)"):
+        build_population(1, 1, capital=10**400)
+    with pytest.raises(ValueError, match="^capital: .*too large for float64"):
+        build_population(1, 1, capital=[0.1, 10**400])
+    with pytest.raises(ValueError, match="^liquidity: expected a finite number > 0, got 1000"):
+        build_population(1, 1, liquidity=10**400)
+    with pytest.raises(ValueError, match=r"^value_investors: expected an integer count in "
+                                         r"\[0, 10000000\] \(MAX_TRADERS\), got 10{12}"):
+        build_population(10**12, 0)
+    with pytest.raises(ValueError, match="^value_investors, trend_followers: at most 10000000"):
+        build_population(MAX_TRADERS, 1)
+    with pytest.raises(ValueError, match="^trend_followers: expected a non-negative integer"):
+        build_population(1, np.bool_(True))
 
 
 def test_as_generator():
