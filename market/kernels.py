@@ -41,6 +41,10 @@ import math
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 ALWAYS = -1.0  # market.sampler.ALWAYS
 
@@ -90,6 +94,36 @@ DIVERGED_RET = 1
 DIVERGED_PRICE = 2
 NEED_SPACE = 3
 
+@intrinsic
+def prefetch_row(typingctx, arr, row):
+    """Ask the CPU to fetch row ``row`` of the 2-D array ``arr`` into cache, for writing.
+
+    A hint only (LLVM's ``llvm.prefetch``): it changes no value. The engine issues it while it
+    draws the active set, so that the traders' rows arrive while the generator is working.
+    """
+    sig = types.void(arr, row)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        zero = context.get_constant(types.intp, 0)
+        ptr = cgutils.get_item_pointer2(
+            context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+            strides=cgutils.unpack_tuple(builder, ary.strides), layout=aryty.layout,
+            inds=[args[1], zero], wraparound=False,
+        )
+        bytes_ptr = builder.bitcast(ptr, ir.IntType(8).as_pointer())
+        opaque = getattr(bytes_ptr.type, "is_opaque", False)
+        name = "llvm.prefetch.p0" if opaque else "llvm.prefetch.p0i8"
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [bytes_ptr.type, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, name)
+        builder.call(fn, [bytes_ptr, i32(1), i32(3), i32(1)])  # write, keep, data cache
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 # Columns of the trader book's rows (agents.book.FIELDS), restated for the kernel.
 _CAPITAL, _LAG, _STRATEGY, _HOLDINGS, _CASH, _LAST_ORDER, _ACTIVATIONS, _LAST_STEP = range(8)
 
@@ -97,7 +131,7 @@ _CAPITAL, _LAG, _STRATEGY, _HOLDINGS, _CASH, _LAST_ORDER, _ACTIVATIONS, _LAST_ST
 @nb.njit(cache=True)
 def run_market(
     rng,
-    members, bin_ptr, bin_rate, accept, bin_exact,
+    members, bin_ptr, bin_rate, accept, bin_exact, bin_first,
     rec, coef, strategy_is_value,
     liquidity, price_noise, value_noise, threshold,
     state, counters, steps,
@@ -110,11 +144,11 @@ def run_market(
     Restates, operation for operation, ``LinearTrader.order_rule``, ``MarketMaker.net`` and
     ``impact`` and ``TraderBook.fill_rows``; the random draws are those of the module
     docstring of ``market.model``, in that order. The activation sampler is
-    :func:`sample_active` inlined (same draws, same order), fused with the orders: each active
-    trader's order is computed, summed and booked as soon as it is drawn, so that its row of
-    the book (one cache line: ``rec`` is the trader book's row array) is touched while it is
-    hot. ``bin_exact[b]`` says that bin ``b`` makes no thinning draws (every ``accept`` is 1),
-    so its ``accept`` entries need not be read. ``coef`` holds each strategy's
+    :func:`sample_active` inlined (same draws, same order), with two shortcuts that save a
+    memory access per candidate: ``bin_exact[b]`` says that bin ``b`` makes no thinning draws
+    (every ``accept`` is 1), and ``bin_first[b] >= 0`` that its members are the consecutive
+    rows ``bin_first[b], bin_first[b] + 1, ...``. ``rec`` is the trader book's row array
+    (one 64-byte row per trader: one cache line per active trader). ``coef`` holds each strategy's
     ``(a_r, a_eta, a_lag)``; ``strategy_is_value`` whether it counts as a value investor.
 
     ``state`` holds ``[price, value, ret, eta, xi, net_order, inventory]`` and ``counters``
@@ -134,6 +168,11 @@ def run_market(
     rec_used = counters[1]
     n_members = members.size
     n_bins = bin_rate.size
+    n_strategies = coef.shape[0]
+    base_x = np.empty(max(n_strategies, 1))
+    lag_coef = np.empty(max(n_strategies, 1))
+    for t in range(n_strategies):
+        lag_coef[t] = coef[t, 2]
     status = DONE
     done = 0
     for s in range(steps):
@@ -142,49 +181,60 @@ def run_market(
             break
         n = start + s  # steps done before this one
         step = n + 1
+        # Sampling first, into `active`: this loop is RNG-bound, and the order loop after it
+        # has independent loads per trader, so the memory system can serve many at once.
         k = 0
-        n_vi = 0
-        net = 0.0
         for b in range(n_bins):
             lo = bin_ptr[b]
             hi = bin_ptr[b + 1]
             c = bin_rate[b]
-            always = c == ALWAYS
+            base = bin_first[b]  # >= 0: the bin's members are the rows base, base + 1, ...
+            if c == ALWAYS:
+                for pos in range(lo, hi):
+                    active[k] = members[pos]
+                    k += 1
+                continue
             exact = bin_exact[b]
             pos = lo - 1
             while True:
-                if always:
-                    pos += 1
-                    if pos >= hi:
-                        break
+                skip = rng.standard_exponential() * c
+                if skip >= hi - 1 - pos:
+                    break
+                pos += 1 + int(skip)
+                if not exact:
+                    a = accept[pos]
+                    if a < 1.0:
+                        if not rng.random() < a:
+                            continue
+                if base >= 0:
+                    i = base + (pos - lo)
                 else:
-                    skip = rng.standard_exponential() * c
-                    if skip >= hi - 1 - pos:
-                        break
-                    pos += 1 + int(skip)
-                    if not exact:
-                        a = accept[pos]
-                        if a < 1.0:
-                            if not rng.random() < a:
-                                continue
-                i = members[pos]
-                sid = int(rec[i, _STRATEGY])
-                x = coef[sid, 0] * r + coef[sid, 1] * eta
-                a_lag = coef[sid, 2]
-                if a_lag != 0.0:
-                    back = n - int(rec[i, _LAG])
-                    past = ret_s[back - 1] if back >= 1 else 0.0
-                    x += a_lag * past
-                omega = rec[i, _CAPITAL] * x
-                net += omega
-                rec[i, _HOLDINGS] += omega
-                rec[i, _LAST_ORDER] = omega
-                rec[i, _ACTIVATIONS] += 1.0
-                rec[i, _LAST_STEP] = step
-                n_vi += strategy_is_value[sid]
+                    i = members[pos]
+                prefetch_row(rec, i)
                 active[k] = i
-                orders[k] = omega
                 k += 1
+        # a_r r_n + a_eta eta_n is the same for every trader of a strategy: computed once.
+        for t in range(n_strategies):
+            base_x[t] = coef[t, 0] * r + coef[t, 1] * eta
+        n_vi = 0
+        net = 0.0
+        for j in range(k):
+            i = active[j]
+            sid = int(rec[i, _STRATEGY])
+            x = base_x[sid]
+            a_lag = lag_coef[sid]
+            if a_lag != 0.0:
+                back = n - int(rec[i, _LAG])
+                past = ret_s[back - 1] if back >= 1 else 0.0
+                x += a_lag * past
+            omega = rec[i, _CAPITAL] * x
+            net += omega
+            rec[i, _HOLDINGS] += omega
+            rec[i, _LAST_ORDER] = omega
+            rec[i, _ACTIVATIONS] += 1.0
+            rec[i, _LAST_STEP] = step
+            n_vi += strategy_is_value[sid]
+            orders[j] = omega
         if price_noise > 0:
             xi = price_noise * rng.standard_normal()
         else:

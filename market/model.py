@@ -328,11 +328,18 @@ class FarmerModel(mesa.Model):
             activity = book.effective_activity()
             sampler = ActivationSampler(activity)
             ptr = sampler.bin_ptr
+            members = sampler.members
             if sampler.n_bins:
                 exact = np.minimum.reduceat(sampler.accept, ptr[:-1]) >= 1.0
+                # A bin whose members are consecutive rows needs no lookup of members.
+                step = np.diff(members) == 1
+                breaks = np.concatenate([[0], np.cumsum(~step)])  # increments at each gap
+                first = np.where(breaks[ptr[:-1]] == breaks[ptr[1:] - 1], members[ptr[:-1]], -1)
             else:
                 exact = np.zeros(0, dtype=bool)
-            self._plan = (sampler, exact, np.empty(max(1, sampler.members.size), np.int64),
+                first = np.zeros(0, dtype=np.int64)
+            self._plan = (sampler, exact, first.astype(np.int64),
+                          np.empty(max(1, members.size), np.int64),
                           np.empty(max(1, sampler.members.size)), float(activity.sum()))
             self._plan_version = book.version
         return self._plan
@@ -381,7 +388,7 @@ class FarmerModel(mesa.Model):
         rng = self.rng
         n = self.steps
         state = self.market_state()
-        sampler, _, buf, _, _ = self._sampling_plan()
+        sampler, _, _, buf, _, _ = self._sampling_plan()
         k = sampler.draw(rng, buf)
         rows = buf[:k]
         book = self.trader_book
@@ -452,7 +459,7 @@ class FarmerModel(mesa.Model):
         if engine not in ENGINES:
             raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
         self._check_alive()
-        sampler, _, _, _, expected_active = self._sampling_plan()
+        sampler, _, _, _, _, expected_active = self._sampling_plan()
         self._check_memory(steps, expected_active)
         if engine == "auto":
             engine = (
@@ -521,7 +528,7 @@ class FarmerModel(mesa.Model):
     def _run_compiled(self, steps: int, bar) -> None:
         from . import kernels
 
-        sampler, exact, active, orders, expected = self._sampling_plan()
+        sampler, exact, first, active, orders, expected = self._sampling_plan()
         book = self.trader_book
         mm = self.market_maker
         state = np.array(
@@ -548,7 +555,7 @@ class FarmerModel(mesa.Model):
                 status = kernels.run_market(
                     self.rng,
                     sampler.members, sampler.bin_ptr, sampler.bin_rate, sampler.accept, exact,
-                    book.rec, book.coef, book.strategy_is_value,
+                    first, book.rec, book.coef, book.strategy_is_value,
                     mm.liquidity, mm.price_noise, self.value_noise, self.divergence_threshold,
                     state, counters, todo,
                     *series,
