@@ -47,6 +47,8 @@ class MarketMaker(mesa.Agent):
         Minus the sum of all filled orders.
     """
 
+    kind = "market_maker"
+
     def __init__(self, model, liquidity: float, price_noise: float = 0.0):
         super().__init__(model)
         self._liquidity = check_liquidity(liquidity)

@@ -16,7 +16,10 @@ import mesa
 import numpy as np
 import pytest
 
-from agents import MarketMaker, MarketState, Trader, TrendFollower, ValueInvestor
+from agents import (
+    Contrarian, LinearTrader, MarketMaker, MarketState, Trader, TraderBook, TrendFollower,
+    ValueInvestor,
+)
 from market import FarmerModel
 
 
@@ -259,3 +262,68 @@ def test_past_return_rejects_lags_below_one():
     state = MarketState(3, 0.0, 0.0, 0.1, 0.0, np.array([0.1, 0.2, 0.3]))
     with pytest.raises(ValueError, match="lag"):
         state.past_return(0)
+
+
+# ---------------------------------------------------------------------------- linear family
+def test_contrarian_is_negative_trend_following(model):
+    con = Contrarian(model, capital=0.4, activity=1.0, lag=2)
+    tf = TrendFollower(model, capital=0.4, activity=1.0, lag=2)
+    assert con.order_rule(hand_state()) == -tf.order_rule(hand_state())
+    assert con.order_rule(hand_state()) == pytest.approx(-0.4 * (0.05 + 0.1), rel=1e-14)
+    assert con.kind == "contrarian"
+
+
+def test_a_declared_linear_strategy_orders_its_combination(model):
+    class Mixed(LinearTrader):
+        kind = "mixed"
+        coefficients = (2, -0.5, 0.25)  # ints are accepted and stored as floats
+
+    assert Mixed.coefficients == (2.0, -0.5, 0.25)
+    trader = Mixed(model, capital=0.5, activity=0.1, lag=3)
+    # r_n = 0.05, eta_n = -0.02, r_{n-3} = r_1 = 0.3
+    expected = 0.5 * (2 * 0.05 - 0.5 * -0.02 + 0.25 * 0.3)
+    assert trader.order_rule(hand_state()) == pytest.approx(expected, rel=1e-14)
+    assert Mixed.compiled_coefficients() == (2.0, -0.5, 0.25)
+    assert "lag=3" in repr(trader)
+
+
+def test_a_class_with_its_own_rule_is_python_only():
+    class Own(ValueInvestor):
+        def order_rule(self, state):
+            return 0.0
+
+    assert ValueInvestor.compiled_coefficients() == (-1.0, 1.0, 0.0)
+    assert Own.compiled_coefficients() is None
+    assert Trader.compiled_coefficients() is None
+
+
+# ---------------------------------------------------------------------------- the book
+def test_traders_are_rows_of_the_models_book(model):
+    a = ValueInvestor(model, 0.5, 0.2)
+    b = TrendFollower(model, 0.4, 0.7, 3)
+    book = model.trader_book
+    assert isinstance(book, TraderBook)
+    assert (a.index, b.index) == (0, 1)
+    assert book.records[1, 0] == 0.4 and book.records[1, 1] == 3
+    b.fill(2.0, 1.5, step=4)
+    assert book.records[1, 3:].tolist() == [2.0, -3.0, 2.0, 1.0, 4.0]
+    book.rec[0, 0] = 0.125  # the agent reads its row: there is no copy to go stale
+    assert a.capital == 0.125
+    assert vars(a) == {}  # nothing stored on the object itself
+    assert a.model is model and a in model.agents
+
+
+def test_create_agents_is_mesa_s_bulk_constructor(model):
+    made = TrendFollower.create_agents(model, 5, capital=0.1, activity=[0.1, 0.2, 0.3, 0.4, 0.5],
+                                       lag=2)
+    assert isinstance(made, mesa.agent.AgentSet) and len(made) == 5
+    assert sorted(made.get("activity")) == [0.1, 0.2, 0.3, 0.4, 0.5]
+    assert len(model.agents_by_type[TrendFollower]) == 5
+
+
+def test_remove_keeps_the_state_readable(model):
+    vi = ValueInvestor(model, 0.5, 0.2)
+    vi.fill(1.0, 2.0, 1)
+    vi.remove()
+    assert vi.removed and vi not in model.agents
+    assert (vi.holdings, vi.cash, vi.activations) == (1.0, -2.0, 1)

@@ -1,0 +1,404 @@
+"""Mesa's agent set is the market: traders join and leave between steps, on both engines.
+
+``market.model`` documents the rules: every trader owns a row of the trader book, rows in
+creation order; a trader created at any time trades from the next step; a removed one never
+trades again and keeps its booked state; both engines sum the orders in the sampler's order
+over rows, so they agree to the bit across joins and leaves.
+"""
+
+import signal
+
+import numpy as np
+import pytest
+
+from agents import Contrarian, LinearTrader, MarketMaker, Trader, TrendFollower, ValueInvestor
+from market import FarmerModel, MarketDivergence
+from market import model as model_module
+
+from ._util import assert_same_run
+
+ENGINES = ["agents", "compiled"]
+
+
+def base(seed=4, **extra):
+    kwargs = dict(capital=0.05, activity=0.2, lag=(1, 8), price_noise=0.01, rng=seed,
+                  record_active=True)
+    kwargs.update(extra)
+    return FarmerModel(20, 20, **kwargs)
+
+
+# ---------------------------------------------------------------------------- joining
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_trader_created_after_100_steps_trades_from_step_101(engine):
+    model = base()
+    model.run(100, engine=engine)
+    late = ValueInvestor(model, capital=0.05, activity=1.0)
+    assert late in model.agents
+    assert late.index == 40  # rows in creation order
+    assert late.activations == 0
+    model.run(50, engine=engine)
+    assert late.activations == 50
+    assert late.last_active_step == 150
+    sets = model.active_sets()
+    assert all(late.index not in sets[n] for n in range(1, 101))
+    assert all(late.index in sets[n] for n in range(101, 151))
+    assert late.active and late.order == late.last_order
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_removed_trader_stops_trading_and_keeps_its_book(engine):
+    model = base(activity=1.0)
+    model.run(30, engine=engine)
+    leaver = model.agents_by_type[TrendFollower].select(lambda a: a.index == 25)[0]
+    booked = (leaver.holdings, leaver.cash, leaver.activations, leaver.last_active_step)
+    assert booked[2] == 30
+    leaver.remove()
+    leaver.remove()  # idempotent
+    assert leaver.removed and leaver not in model.agents
+    assert leaver not in model.agents_by_type[TrendFollower]
+    model.run(40, engine=engine)
+    assert (leaver.holdings, leaver.cash, leaver.activations, leaver.last_active_step) == booked
+    assert all(25 not in model.active_sets()[n] for n in range(31, 71))
+    assert 25 not in model.trader_frame().index
+    assert model.trader_frame(removed=True).loc[25, "removed"]
+    assert model.population.n == 39
+    assert len(model.traders) == 39
+
+
+def churn(model, engine):
+    """Runs with joins and leaves of several kinds between them."""
+    model.run(60, engine=engine)
+    TrendFollower(model, 0.04, 0.5, 3)
+    Contrarian(model, 0.02, 0.3, 5)
+    for t in list(model.agents_by_type[ValueInvestor])[:5]:
+        t.remove()
+    model.run(1200, engine=engine)
+    ValueInvestor.create_many(model, 10, capital=0.03, activity=np.linspace(0.05, 0.9, 10))
+    model.agents_by_type[Contrarian][0].remove()
+    for _ in range(3):
+        model.step()
+    model.agents_by_type[TrendFollower].select(lambda a: a.lag > 4).do("remove")
+    model.run(1300, engine=engine)
+
+
+def test_both_engines_equal_to_the_bit_across_joins_and_leaves():
+    a, b = base(seed=21), base(seed=21)
+    churn(a, "agents")
+    churn(b, "compiled")
+    assert a.steps == b.steps == 2563
+    assert_same_run(a, b)
+    frame = a.trader_frame(removed=True)
+    slow_trend = int(((frame["kind"] == "trend") & (frame["lag"] > 4)).sum())
+    assert frame["removed"].sum() == 5 + 1 + slow_trend
+    assert np.abs(a.results()["ret"].to_numpy()).max() > 0
+
+
+def test_joins_and_leaves_change_the_run():
+    """The equality above has power: a market without the churn differs."""
+    a, b = base(seed=21), base(seed=21)
+    churn(a, "agents")
+    b.run(2563, engine="agents")
+    assert not np.array_equal(a.results()["ret"], b.results()["ret"])
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_market_whose_last_trader_left_still_steps(engine):
+    model = base(price_noise=0.0)
+    model.run(20, engine=engine)
+    for trader in list(model.traders):
+        trader.remove()
+    assert len(model.agents) == 1 and isinstance(list(model.agents)[0], MarketMaker)
+    price = model.price
+    model.run(1500, engine=engine)
+    frame = model.results().iloc[20:]
+    assert (frame["price"] == price).all() and (frame["ret"] == 0.0).all()
+    assert frame["value"].std() > 0.1  # the fundamental keeps moving
+    assert (frame["active_value"] + frame["active_trend"] == 0).all()
+
+
+def test_bulk_creation_equals_one_by_one():
+    a, b = FarmerModel(3, 0, rng=1), FarmerModel(3, 0, rng=1)
+    made = TrendFollower.create_many(a, 4, capital=[0.1, 0.2, 0.3, 0.4], activity=0.5,
+                                     lag=[1, 2, 3, 4])
+    one = [TrendFollower(b, c, 0.5, lag) for c, lag in zip([0.1, 0.2, 0.3, 0.4], [1, 2, 3, 4])]
+    assert [t.unique_id for t in made] == [t.unique_id for t in one]
+    assert np.array_equal(a.trader_book.records, b.trader_book.records)
+    assert len(a.agents_by_type[TrendFollower]) == 4
+    assert set(a.agents) >= set(made)
+    made[1].remove()
+    assert len(a.agents_by_type[TrendFollower]) == 3 and made[1] not in a.agents
+
+
+@pytest.mark.parametrize("bad, name", [
+    (dict(capital=[0.1, -1.0]), "capital"),
+    (dict(activity=[0.1, 2.0]), "activity"),
+    (dict(lag=[1, 0]), "lag"),
+    (dict(lag=[1, 1.5]), "lag"),
+    (dict(capital=[0.1]), "capital"),
+])
+def test_bulk_creation_validates_and_creates_nothing_on_error(bad, name):
+    model = FarmerModel(2, 0, rng=1)
+    kwargs = dict(capital=0.1, activity=0.5, lag=2)
+    kwargs.update(bad)
+    rows = model.trader_book.n
+    with pytest.raises(ValueError, match="^" + name):
+        TrendFollower.create_many(model, 2, **kwargs)
+    assert model.trader_book.n == rows and len(model.agents) == 3
+
+
+def test_mesa_agentset_operations_work_on_traders():
+    model = FarmerModel(10, 12, capital=0.1, activity=0.3, lag=(1, 20), rng=3)
+    groups = model.agents.groupby("kind")
+    assert {k: len(v) for k, v in groups} == {"value": 10, "trend": 12, "market_maker": 1}
+    model.agents_by_type[ValueInvestor].do(lambda a: setattr(a, "capital", 0.2))
+    assert (model.trader_frame()["capital"].to_numpy()[:10] == 0.2).all()
+    slow = model.agents.select(lambda a: getattr(a, "lag", 0) > 10, agent_type=TrendFollower)
+    assert len(slow) == int((model.population.lag > 10).sum())
+    assert sorted(model.agents_by_type[TrendFollower].get("index")) == list(range(10, 22))
+
+
+# ---------------------------------------------------------------------------- strategies
+class HalfChartist(LinearTrader):
+    """A strategy declared here: omega = c (0.5 r_n + 0.25 eta_n - 0.75 r_{n-theta})."""
+
+    kind = "half-chartist"
+    coefficients = (0.5, 0.25, -0.75)
+
+
+class Fundamentalist(LinearTrader):
+    """A lag-free one: omega = c (-0.3 r_n + 0.6 eta_n)."""
+
+    kind = "fundamentalist"
+    coefficients = (-0.3, 0.6, 0.0)
+
+
+def strategy_market(cls, seed=5):
+    model = FarmerModel(1, 0, capital=0.0, activity=0.0, price_noise=0.01, rng=seed,
+                        record_active=True)
+    g = np.random.default_rng(seed)
+    n = 60
+    lag = g.integers(1, 15, n) if cls.has_lag() else None
+    cls.create_many(model, n, capital=g.uniform(0, 0.03, n), activity=g.uniform(0.05, 0.6, n),
+                    lag=lag)
+    return model
+
+
+@pytest.mark.parametrize("cls", [ValueInvestor, TrendFollower, Contrarian, HalfChartist,
+                                 Fundamentalist])
+def test_each_linear_strategy_equal_to_the_bit_between_engines(cls):
+    a, b = strategy_market(cls), strategy_market(cls)
+    a.run(3000, engine="agents")
+    b.run(3000, engine="compiled")
+    assert_same_run(a, b)
+    frame = a.results()
+    assert np.abs(frame["net_order"].to_numpy()).max() > 0
+    value = frame["active_value"].sum()
+    assert value == (frame["active_value"] + frame["active_trend"]).sum() * (cls is ValueInvestor)
+
+
+@pytest.mark.parametrize("cls", [ValueInvestor, TrendFollower, Contrarian, HalfChartist])
+def test_linear_rule_is_the_documented_combination(cls):
+    model = strategy_market(cls)
+    model.run(400, engine="compiled")
+    frame = model.results()
+    r0 = np.concatenate([[0.0], frame["ret"].to_numpy()])
+    e0 = np.concatenate([[0.0], frame["eta"].to_numpy()])
+    a_r, a_eta, a_lag = cls.coefficients
+    for trader in model.agents_by_type[cls]:
+        if trader.last_active_step < 2:
+            continue
+        n = trader.last_active_step - 1  # it ordered for the step n -> n+1
+        past = 0.0
+        if a_lag:
+            back = n - trader.lag
+            past = r0[back] if back >= 1 else 0.0
+        expected = trader.capital * (a_r * r0[n] + a_eta * e0[n] + a_lag * past)
+        assert trader.last_order == pytest.approx(expected, rel=1e-12, abs=1e-300)
+
+
+def test_named_strategies_have_their_coefficients():
+    assert ValueInvestor.coefficients == (-1.0, 1.0, 0.0)
+    assert TrendFollower.coefficients == (1.0, 0.0, -1.0)
+    assert Contrarian.coefficients == (-1.0, 0.0, 1.0)
+
+
+@pytest.mark.parametrize("coefficients", [(1.0, 2.0), (1.0, float("nan"), 0.0), "abc",
+                                          (1.0, True, 0.0)])
+def test_bad_coefficients_are_refused_when_the_class_is_declared(coefficients):
+    with pytest.raises(ValueError, match="^coefficients"):
+        type("Bad", (LinearTrader,), {"coefficients": coefficients})
+
+
+def test_lag_is_required_exactly_when_the_strategy_uses_it():
+    model = FarmerModel(1, 0, rng=1)
+    with pytest.raises(ValueError, match="^lag"):
+        Contrarian(model, 0.1, 0.5)
+    with pytest.raises(ValueError, match="^lag"):
+        Fundamentalist(model, 0.1, 0.5, 3)
+    assert not hasattr(Fundamentalist(model, 0.1, 0.5), "lag")
+
+
+class Doubler(TrendFollower):
+    """A linear class with its own Python rule: the compiled engine must not run it."""
+
+    kind = "doubler"
+
+    def order_rule(self, state):
+        return 2.0 * super().order_rule(state)
+
+
+class Sign(Trader):
+    """Python-only: omega = -c sign(r_n)."""
+
+    kind = "sign"
+
+    def order_rule(self, state):
+        return -self.capital * float(np.sign(state.ret))
+
+
+@pytest.mark.parametrize("cls, args", [(Doubler, (0.02, 0.5, 2)), (Sign, (0.001, 0.5))])
+def test_python_only_traders_run_on_agents_and_are_refused_by_compiled(cls, args):
+    model = base()
+    model.run(10, engine="compiled")
+    joined = cls(model, *args)
+    with pytest.raises(ValueError, match=f"^engine.*{cls.__name__}"):
+        model.run(10, engine="compiled")
+    assert model.steps == 10
+    model.run(model_module.AUTO_COMPILED_STEPS, engine="auto")  # falls back to the agents
+    assert joined.activations > 0
+    joined.remove()
+    model.run(10, engine="compiled")  # gone: the compiled engine may run the market again
+    assert model.steps == 20 + model_module.AUTO_COMPILED_STEPS
+
+
+def test_python_rule_is_what_moved_the_price():
+    model = FarmerModel(1, 0, capital=0.0, activity=0.0, price_noise=0.01, rng=2,
+                        record_active=True)
+    Sign.create_many(model, 30, capital=0.001, activity=0.4)
+    model.run(300, engine="agents")
+    frame = model.results()
+    r0 = np.concatenate([[0.0], frame["ret"].to_numpy()])
+    sets = model.active_sets()
+    for n in range(300):
+        expected = len(sets[n + 1]) * (-0.001 * np.sign(r0[n]))
+        assert frame["net_order"].iat[n] == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+# ---------------------------------------------------------------------------- the book
+@pytest.mark.parametrize("name, bad", [
+    ("capital", -1.0), ("capital", float("nan")), ("activity", 1.5), ("activity", "0.5"),
+    ("lag", 0), ("lag", 2.5), ("holdings", float("inf")), ("holdings", "1"),
+    ("cash", None), ("last_order", float("nan")), ("activations", -1), ("activations", 1.5),
+    ("last_active_step", -2), ("last_active_step", True),
+])
+def test_bad_values_through_properties_raise_and_leave_the_book_unchanged(name, bad):
+    model = base()
+    model.run(20, engine="agents")
+    trader = model.agents_by_type[TrendFollower][3]
+    book = model.trader_book
+    rec, activity, version = book.records.copy(), book.activity.copy(), book.version
+    with pytest.raises(ValueError, match=f"^{name}"):
+        setattr(trader, name, bad)
+    assert np.array_equal(book.records, rec, equal_nan=True)
+    assert np.array_equal(book.activity, activity)
+    assert book.version == version
+
+
+def test_good_values_through_properties_write_their_own_row():
+    model = base()
+    trader = model.agents_by_type[TrendFollower][3]
+    book = model.trader_book
+    before = book.records.copy()
+    trader.capital, trader.lag, trader.holdings = 0.25, 7, -3.0
+    trader.activity = 0.75
+    after = book.records
+    changed = np.argwhere(after != before)
+    assert {tuple(x) for x in changed} == {(trader.index, 0), (trader.index, 1),
+                                           (trader.index, 3)}
+    assert book.activity[trader.index] == 0.75
+    assert (trader.capital, trader.lag, trader.holdings) == (0.25, 7, -3.0)
+
+
+# ---------------------------------------------------------------------------- reporters
+def test_agent_reporters_collect_each_step_on_the_agent_engine():
+    model = FarmerModel(3, 2, capital=0.1, activity=1.0, lag=1, rng=3,
+                        agent_reporters={"holdings": "holdings", "twice": lambda a: 2 * a.cash})
+    model.run(5, engine="auto")
+    late = ValueInvestor(model, 0.1, 1.0)
+    model.run(2, engine="agents")
+    frame = model.datacollector.get_agent_vars_dataframe()
+    assert list(frame.columns) == ["holdings", "twice"]
+    assert frame.index.names == ["Step", "AgentID"]
+    assert len(frame) == 5 * 5 + 2 * 6  # traders only, not the market maker
+    last = frame.xs(7, level="Step")
+    assert last.loc[late.unique_id, "holdings"] == late.holdings
+    assert last.loc[late.unique_id, "twice"] == 2 * late.cash
+    with pytest.raises(ValueError, match="^engine.*agent_reporters"):
+        model.run(10, engine="compiled")
+    model.run(model_module.AUTO_COMPILED_STEPS, engine="auto")  # auto runs the agents
+    assert frame.index.get_level_values("Step").max() < model.steps
+    assert model.datacollector.get_agent_vars_dataframe().index[-1][0] == model.steps
+
+
+# ---------------------------------------------------------------------------- run limits
+def test_a_run_too_long_for_memory_is_refused_naming_steps():
+    model = base()
+    with pytest.raises(ValueError, match=r"^steps.*GiB") as info:
+        model.run(10**13)
+    assert "10000000000000" in str(info.value)
+    assert model.steps == 0 and len(model.results()) == 0
+
+
+def test_progress_bar_names_the_engine(capsys):
+    model = base()
+    model.run(model_module.AUTO_COMPILED_STEPS, progress=True)
+    assert "[compiled]" in capsys.readouterr().err
+    model.run(5, progress=True)
+    assert "[agents]" in capsys.readouterr().err
+
+
+def one_step_chunks(monkeypatch):
+    """Make every compiled chunk one step long (chunks are sized by wall time)."""
+    monkeypatch.setattr(model_module, "CHUNK_SECONDS", 1e-12)
+
+
+@pytest.mark.parametrize("how", ["exception", "signal"])
+def test_interrupting_a_compiled_run_leaves_a_consistent_model(monkeypatch, how):
+    from market import kernels
+
+    one_step_chunks(monkeypatch)
+    original = kernels.run_market
+    calls = []
+
+    def interrupted(*args):
+        status = original(*args)
+        calls.append(status)
+        if len(calls) == 7:
+            # As if SIGINT arrived during the kernel: Python acts on it once the kernel returns.
+            if how == "signal":
+                signal.raise_signal(signal.SIGINT)
+            else:
+                raise KeyboardInterrupt
+        return status
+
+    monkeypatch.setattr(kernels, "run_market", interrupted)
+    model, reference = base(seed=8), base(seed=8)
+    with pytest.raises(KeyboardInterrupt):
+        model.run(50, engine="compiled")
+    assert model.steps == 7 == len(model.results()) == len(model.active_sets())
+    frame = model.trader_frame()
+    counts = model.results()[["active_value", "active_trend"]].to_numpy().sum()
+    assert frame["activations"].sum() == counts
+    assert model.price == model.results()["price"].iat[-1]
+    monkeypatch.setattr(kernels, "run_market", original)
+    model.run(43, engine="compiled")  # carries on as if nothing had happened
+    reference.run(50, engine="agents")
+    assert_same_run(model, reference)
+
+
+def test_divergence_still_stops_compiled_runs_in_chunks(monkeypatch):
+    one_step_chunks(monkeypatch)
+    model = FarmerModel(2, 0, capital=1.5, activity=1.0, value_noise=0.1, rng=7)
+    with pytest.raises(MarketDivergence) as info:
+        model.run(2000, engine="compiled")
+    assert model.steps == info.value.step == len(model.results())
