@@ -130,8 +130,11 @@ def _rescale(values, e: int, q: float, order: int, what: str):
     ValueError naming ``x`` when that over- or underflows float64."""
     if e == 0:
         return values
+    power = order * q * e  # the factor is 2**power; ldexp keeps 0 at 0 however large it is
+    whole = int(max(-4000.0, min(4000.0, math.floor(power))))
     with np.errstate(over="ignore", under="ignore"):
-        out = np.asarray(values, dtype=np.float64) * np.exp(order * q * e * math.log(2.0))
+        out = np.ldexp(np.asarray(values, dtype=np.float64) * 2.0 ** (power - math.floor(power)),
+                       whole)
     if not np.all(np.isfinite(out)) or np.any((out == 0) & (np.asarray(values) != 0)):
         raise ValueError(
             f"x: {what} is outside the float64 range for q = {q:g} (|x| of order 2**{e}); "
@@ -142,7 +145,9 @@ def _rescale(values, e: int, q: float, order: int, what: str):
 
 def _require_variation(y: np.ndarray, what: str) -> None:
     if y[0] == y.min() == y.max():
-        raise ValueError(f"{what} is constant (every value is {y[0]!r}); its variance is zero")
+        raise ValueError(
+            f"x: {what} is constant (every value is {y[0]!r}); its variance is zero"
+        )
 
 
 def _taus(taus, n: int, name: str = "taus") -> np.ndarray:

@@ -82,6 +82,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,6 +104,7 @@ __all__ = [
     "binomial_draws",
     "BINOMIAL_GROUPS",
     "MAX_K_MAX",
+    "MAX_N",
     "predicted_autocorrelation",
     "predicted_variance",
 ]
@@ -110,6 +112,9 @@ __all__ = [
 #: Atoms of the law of alpha_n with log-probability below this are dropped (their total mass is
 #: tracked and the root is checked against it; see :class:`_Law`).
 _LOG_FLOOR = -1500.0
+#: Largest homogeneous ``N``: the binomial law is held as ``N + 1`` atoms (8 bytes each and a
+#: pass per moment order), so 10**7 is 80 MB and about a second per order.
+MAX_N = 10**7
 #: Largest ``k_max`` (integer moments and intervals reported). Each order costs one pass over
 #: the law's atoms (up to ``N + 1`` of them), so the cost is O(k_max * N): at the bound and
 #: ``N = 10**6`` about 1.5 s. Tail exponents of interest are a few units (the paper's is near
@@ -136,10 +141,12 @@ BINOMIAL_GROUPS = 64
 
 
 def _check_n(n) -> int:
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
-        raise ValueError(f"n: the number of value investors must be an integer >= 1, got {n!r}")
-    if n < 1:
-        raise ValueError(f"n: the number of value investors must be an integer >= 1, got {n!r}")
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) \
+            or not 1 <= n <= MAX_N:
+        raise ValueError(
+            f"n: the number of value investors must be an integer in [1, {MAX_N}] (MAX_N: the "
+            f"law of K has N + 1 atoms), got {n!r}"
+        )
     return int(n)
 
 
@@ -688,6 +695,26 @@ def _exact_result(law: _Law, k_max: int, n_traders: int, description: str,
     )
 
 
+#: A message that already starts with a parameter name, "name: ..." or "a, b: ...".
+_NAMED = re.compile(r"^[A-Za-z_][A-Za-z_0-9]*(, [A-Za-z_][A-Za-z_0-9]*)*: ")
+
+
+class _Named:
+    """Context manager: a ValueError about the model as a whole (no root, "not stationary")
+    is prefixed with the parameters that together decide it, so every message names one."""
+
+    def __init__(self, names: str):
+        self.names = names
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if kind is ValueError and not _NAMED.match(str(exc)):
+            raise ValueError(f"{self.names}: {exc}") from None
+        return False
+
+
 def _solve_exact(make_law, k_max, n_traders, description, interval=None, interval_given=False):
     """Solve on the law without its negligible atoms; redo on the full law if they could matter.
 
@@ -747,7 +774,8 @@ def kesten_exponent(n: int, p: float, alpha: float, *, k_max: int = 10) -> Keste
         ``alpha N >= 1`` (then :math:`\alpha_n = \alpha N` always and
         :math:`E[\log\alpha_n] \ge 0`), or when :math:`P(K_n = 0) = (1-p)^N` is negligible
         (below 1e-10) while :math:`\alpha K_n \ge 1` on average in log; "every moment stays
-        below 1" when :math:`\alpha N \le 1` (including ``alpha = 0`` and ``p = 0``).
+        below 1" when :math:`\alpha N \le 1` (including ``alpha = 0`` and ``p = 0``). Those
+        messages start with "n, p, alpha:", the parameters that together decide them.
     """
     n, p, alpha, k_max = _check_n(n), _check_p(p), _check_alpha(alpha), _check_k_max(k_max)
     if not math.isfinite(alpha * n):
@@ -756,8 +784,9 @@ def kesten_exponent(n: int, p: float, alpha: float, *, k_max: int = 10) -> Keste
         )
     description = f"alpha_n = alpha K, K ~ Binomial(N = {n}, p = {p:g}), alpha = {alpha:g}"
     interval = interval_of(alpha, n, p, k_max=k_max)
-    return _solve_exact(lambda floor: _binomial_law(n, p, alpha, floor), k_max, n, description,
-                        interval, True)
+    with _Named("n, p, alpha"):
+        return _solve_exact(lambda floor: _binomial_law(n, p, alpha, floor), k_max, n,
+                            description, interval, True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -991,6 +1020,11 @@ def kesten_exponent_heterogeneous(alpha, activity=None, method: str = "auto", rn
         Bad input (shapes, alpha < 0, p outside [0, 1], non-finite); no root ("not stationary" / "every moment stays below 1", module
         docstring); exact requested but infeasible; Monte Carlo without ``rng``.
     """
+    with _Named("alpha, activity"):
+        return _heterogeneous(alpha, activity, method, rng, n_samples, k_max, draws)
+
+
+def _heterogeneous(alpha, activity, method, rng, n_samples, k_max, draws):
     a, q = _heterogeneous_inputs(alpha, activity)
     k_max = _check_k_max(k_max)
     if method not in ("auto", "exact", "monte_carlo"):

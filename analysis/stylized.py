@@ -54,6 +54,25 @@ def _lag_tuple(values, n: int, name: str) -> np.ndarray:
     return arr
 
 
+class _Renamed:
+    """Context manager: an error of a helper, which names its own argument ("x", "k"), is
+    re-raised naming the argument of :func:`stylized_facts` it came from."""
+
+    def __init__(self, **names):
+        self.names = names
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if kind is ValueError:
+            text = str(exc)
+            for old, new in self.names.items():
+                if text.startswith(old + ": "):
+                    raise ValueError(new + text[len(old):]) from None
+        return False
+
+
 def _unscaled(value: float, e: int, what: str) -> float:
     try:
         return math.ldexp(value, e)
@@ -340,11 +359,12 @@ def stylized_facts(r, lags=(1, 2, 5, 10), vol_lags=(1, 2, 5, 10, 20, 50, 100),
     if e:
         r = np.ldexp(r, -e)
 
-    upper = tail_index(r, tail="upper", k=tail_k, rng=gen)
-    lower = tail_index(r, tail="lower", k=tail_k, rng=gen)
-
-    acf_r = autocorrelation(r, int(lags[-1]))
-    acf_abs = autocorrelation(r, max(int(vol_lags[-1]), _CLUSTER_LAGS), absolute=True)
+    with _Renamed(x="r", k="tail_k"):
+        upper = tail_index(r, tail="upper", k=tail_k, rng=gen)
+        lower = tail_index(r, tail="lower", k=tail_k, rng=gen)
+    with _Renamed(x="r"):
+        acf_r = autocorrelation(r, int(lags[-1]))
+        acf_abs = autocorrelation(r, max(int(vol_lags[-1]), _CLUSTER_LAGS), absolute=True)
     band = acf_r.band
     curve = acf_abs.acf
 
@@ -367,7 +387,8 @@ def stylized_facts(r, lags=(1, 2, 5, 10), vol_lags=(1, 2, 5, 10, 20, 50, 100),
         pow_rss = float(resid @ resid)
         decay = "exponential" if exp_rss < pow_rss else "power law"
 
-    dq = cumulative_variance(r, q=1.0)
+    with _Renamed(x="r"):
+        dq = cumulative_variance(r, q=1.0)
     if beta_bootstrap:
         if gen is None:
             raise ValueError("rng: beta_bootstrap needs an int seed or a numpy.random.Generator")

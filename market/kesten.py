@@ -64,5 +64,12 @@ def kesten_exponent_of(population, method: str = "auto", rng=None, n_samples: in
     live = (alpha > 0) & (activity > 0)
     groups = np.unique(np.stack([alpha[live], activity[live]], axis=1), axis=0).shape[0]
     draws = sampler_draws if groups > BINOMIAL_GROUPS else None
-    return kesten_exponent_heterogeneous(alpha, activity, method, rng, n_samples, k_max=k_max,
-                                         draws=draws)
+    try:
+        return kesten_exponent_heterogeneous(alpha, activity, method, rng, n_samples,
+                                             k_max=k_max, draws=draws)
+    except ValueError as exc:
+        # The arrays were derived from the population: name what the user gave.
+        text = str(exc)
+        if text.startswith("alpha, activity: "):
+            raise ValueError("population: " + text[len("alpha, activity: "):]) from None
+        raise

@@ -221,7 +221,8 @@ def test_summary_and_plot(sv_facts, gaussian_facts):
     (dict(horizons=(1, 500)), "^r: need at least 5000 returns for horizons=.*10 blocks"),
     (dict(horizons=(2.0,)), "^horizons: expected integers, got 2.0"),
     (dict(horizons=np.array([2**64 - 1], dtype=np.uint64)), "^horizons: .*18446744073709551615"),
-    (dict(tail_k=10_000), r"^k: must satisfy 1 <= k < number of positive tail values"),
+    (dict(tail_k=10_000), r"^tail_k: must satisfy 1 <= k < number of positive tail values"),
+    (dict(tail_k=2.5), r"^tail_k: expected an integer, got 2.5"),
 ])
 def test_bad_arguments(kwargs, message):
     r = np.random.default_rng(9).standard_normal(2000)
