@@ -68,6 +68,9 @@ class TraderBook:
     rec : ndarray, shape (capacity, 8)
         The whole row array, written in place by the engines and the agents' properties.
         It is reallocated when the book grows: look it up again rather than keep it.
+    cells : memoryview
+        The same storage as ``rec`` as a 2-D memoryview: ``cells[row, field]`` reads and
+        writes one Python float, several times faster than indexing the array.
     agents : list
         Row -> the trader agent, or None once it has been removed.
     uid : ndarray of int64
@@ -83,6 +86,7 @@ class TraderBook:
         self.model = model
         capacity = max(int(capacity), 1)
         self.rec = _aligned_rows(capacity)
+        self.cells = memoryview(self.rec)
         self._activity = np.zeros(capacity, dtype=np.float64)
         self._alive = np.zeros(capacity, dtype=bool)
         self._is_value = np.zeros(capacity, dtype=bool)
@@ -177,6 +181,7 @@ class TraderBook:
         rec = _aligned_rows(cap)
         rec[: self.n] = self.rec[: self.n]
         self.rec = rec
+        self.cells = memoryview(rec)
         for name in ("_activity", "_alive", "_is_value", "uid"):
             old = getattr(self, name)
             new = np.zeros(cap, dtype=old.dtype)
@@ -228,12 +233,28 @@ class TraderBook:
         self.rec[row, field] = value
         self.param_version += 1
 
-    def fill_rows(self, rows: np.ndarray, orders: np.ndarray, level: float, step: int) -> None:
+    def count_value(self, rows: np.ndarray) -> int:
+        """How many of ``rows`` count as value investors."""
+        if len(rows) <= 48:
+            flags = self._is_value
+            return sum(1 for i in rows.tolist() if flags[i])
+        return int(np.count_nonzero(self._is_value[rows]))
+
+    def fill_rows(self, rows: np.ndarray, orders, level: float, step: int) -> None:
         """Book the orders of ``rows`` (distinct) filled at the price level ``level``.
 
         The same operations, in the same rounding, as :meth:`agents.Trader.fill` and the
         compiled engine: ``holdings += omega``, ``cash -= omega * level``.
         """
+        if len(rows) <= 48:  # one element at a time is cheaper than numpy's fancy indexing
+            cells = self.cells
+            for i, omega in zip(rows.tolist(), orders.tolist()):
+                cells[i, HOLDINGS] = cells[i, HOLDINGS] + omega
+                cells[i, CASH] = cells[i, CASH] - omega * level
+                cells[i, LAST_ORDER] = omega
+                cells[i, ACTIVATIONS] = cells[i, ACTIVATIONS] + 1.0
+                cells[i, LAST_ACTIVE_STEP] = step
+            return
         rec = self.rec
         rec[rows, HOLDINGS] += orders
         with np.errstate(all="ignore"):  # an overflowed price makes cash inf or nan, silently

@@ -287,7 +287,7 @@ class Trader(mesa.Agent):
     @property
     def capital(self) -> float:
         """``c_i``; may be changed between steps (validated)."""
-        return self._book.rec.item(self._row, CAPITAL)
+        return self._book.cells[self._row, CAPITAL]
 
     @capital.setter
     def capital(self, value):
@@ -460,13 +460,13 @@ class LinearTrader(Trader):
         self._book.set_parameter(self._row, LAG, check_lag(value))
 
     def order_rule(self, state: MarketState) -> float:
-        rec = self._book.rec
+        cells = self._book.cells
         row = self._row
         a_r, a_eta, a_lag = self.coefficients
         x = a_r * state.ret + a_eta * state.value_increment
         if a_lag != 0.0:
-            x += a_lag * state.past_return(int(rec.item(row, LAG)))
-        return rec.item(row, CAPITAL) * x
+            x += a_lag * state.past_return(int(cells[row, LAG]))
+        return cells[row, CAPITAL] * x
 
     def _describe(self) -> str:
         text = super()._describe()

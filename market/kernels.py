@@ -283,6 +283,27 @@ def run_market(
     return status
 
 
+@nb.njit(cache=True)
+def fill_book(rec, rows, orders, is_value, level, step):
+    """Book one step's fills on the trader book's rows; return how many were value investors.
+
+    The agent engine's bookkeeping (its orders come from each trader's Python ``order_rule``):
+    the operations of ``agents.book.TraderBook.fill_rows``, in the same rounding.
+    """
+    n_vi = 0
+    for j in range(rows.size):
+        i = rows[j]
+        omega = orders[j]
+        rec[i, _HOLDINGS] += omega
+        rec[i, _CASH] -= omega * level
+        rec[i, _LAST_ORDER] = omega
+        rec[i, _ACTIVATIONS] += 1.0
+        rec[i, _LAST_STEP] = step
+        if is_value[i]:
+            n_vi += 1
+    return n_vi
+
+
 # ----------------------------------------------------------------------------- Lyapunov
 #: A new component whose magnitude exceeds this triggers an immediate renormalisation. With
 #: every stored component at most ``BIG`` and the total normalised capital at most

@@ -61,6 +61,7 @@ import pandas as pd
 from agents import MarketMaker, MarketState, Trader, TraderBook, TrendFollower, ValueInvestor
 from agents.market_maker import check_noise
 
+from . import kernels
 from .collector import ActiveSets, SeriesCollector
 from .population import Population, as_generator, build_population
 from .sampler import ActivationSampler
@@ -403,9 +404,11 @@ class FarmerModel(mesa.Model):
         self.value += eta
         level = _level(price)
         step = n + 1
-        if k:
-            book.fill_rows(rows, np.array(orders, dtype=np.float64), level, step)
-        active_value = int(np.count_nonzero(book.is_value[rows]))
+        active_value = (
+            kernels.fill_book(book.rec, rows, np.array(orders, dtype=np.float64),
+                              book.is_value, level, step)
+            if k else 0
+        )
         self.price, self.ret, self.eta, self.xi = price, r, eta, mm.last_noise
         self.net_order = net
         self.active_value, self.active_trend = active_value, k - active_value
@@ -526,8 +529,6 @@ class FarmerModel(mesa.Model):
         return None
 
     def _run_compiled(self, steps: int, bar) -> None:
-        from . import kernels
-
         sampler, exact, first, active, orders, expected = self._sampling_plan()
         book = self.trader_book
         mm = self.market_maker

@@ -94,6 +94,7 @@ class ActivationSampler:
             accept[lo : lo + g.size] = np.where(p[g] == q, 1.0, p[g] / q)
         self.accept = accept
         self.n_traders = p.size
+        self._lists = None  # the plan as Python lists, for draw()
 
     @property
     def n_bins(self) -> int:
@@ -103,26 +104,38 @@ class ActivationSampler:
         """Write the active trader indices of one step into ``out``; return how many.
 
         ``out`` must hold at least ``len(members)`` entries. This is the reference (pure
-        Python) implementation; see the module docstring for the exact draws.
+        Python) implementation; see the module docstring for the exact draws. It works on
+        Python lists of the plan (made on first use): indexing numpy arrays one element at a
+        time would cost several times more.
         """
-        members, ptr, rates, accept = self.members, self.bin_ptr, self.bin_rate, self.accept
-        k = 0
-        for b in range(rates.size):
-            lo, hi = int(ptr[b]), int(ptr[b + 1])
-            c = rates[b]
+        if self._lists is None:
+            ptr = self.bin_ptr.tolist()
+            exact = [bool((self.accept[lo:hi] >= 1.0).all()) for lo, hi in zip(ptr, ptr[1:])]
+            self._lists = (
+                list(zip(ptr[:-1], ptr[1:], self.bin_rate.tolist(), exact)),
+                self.members.tolist(),
+                self.accept.tolist(),
+            )
+        bins, members, accept = self._lists
+        exponential = rng.standard_exponential
+        uniform = rng.random
+        picked = []
+        for lo, hi, c, exact in bins:
             if c == ALWAYS:
-                out[k : k + hi - lo] = members[lo:hi]
-                k += hi - lo
+                picked.extend(members[lo:hi])
                 continue
             pos = lo - 1
+            last = hi - 1
             while True:
-                skip = rng.standard_exponential() * c
-                if skip >= hi - 1 - pos:
+                skip = exponential() * c
+                if skip >= last - pos:
                     break
                 pos += 1 + int(skip)
-                a = accept[pos]
-                if a < 1.0 and not rng.random() < a:
-                    continue
-                out[k] = members[pos]
-                k += 1
+                if not exact:  # in an exact bin every accept is 1: no thinning draw
+                    a = accept[pos]
+                    if a < 1.0 and not uniform() < a:
+                        continue
+                picked.append(members[pos])
+        k = len(picked)
+        out[:k] = picked
         return k
