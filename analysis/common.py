@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["as_generator", "check_integer", "integer_array", "real_array", "real_series", "power_of_two_scale",
-           "ols_line", "jsonable"]
+__all__ = ["as_generator", "check_integer", "integer_array", "real_array", "real_series",
+           "power_of_two_scale", "ols_line", "jsonable"]
 
 
 _INT64_MAX = 2**63 - 1

@@ -946,29 +946,31 @@ def _mc_result(rng, a, q, ga, gp, gn, n_samples: int, k_max: int, description: s
         )
 
     def moment_and_se(s):
-        """log of the sample mean of a^s, and the standard error of that mean."""
+        """log of the sample mean of a^s, its standard error, and that error relative."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
         lm = emp.log_moment(s)
         # Var(a^s) = E[a^s]^2 (E[a^2s] / E[a^s]^2 - 1), in logs: no inf - inf when the
         # moments exceed float64 (huge alpha), where the error is then inf as well.
-        rel = np.maximum(np.expm1(np.minimum(emp.log_moment(2 * s) - 2 * lm, 700.0)), 0.0)
-        return lm, _exp(lm) * np.sqrt(rel / n_samples)
+        rel = np.sqrt(np.maximum(np.expm1(np.minimum(emp.log_moment(2 * s) - 2 * lm, 700.0)),
+                                 0.0) / n_samples)
+        with np.errstate(invalid="ignore"):
+            se = np.where(rel == 0, 0.0, _exp(lm) * rel)
+        return lm, se, rel
 
     mu = _find_root(emp.f, "the Monte Carlo estimate of log E[alpha_n^s] (increase n_samples)")
-    _, se = moment_and_se(mu)
+    _, se, _ = moment_and_se(mu)
     # Delta method: d/ds E[a^s] = E[a^s log a], and E[a^mu] = 1 at the root.
     deriv = float(np.sum(np.exp(emp.log_p + mu * emp.log_v) * emp.log_v))
     stderr = float(se[0] / deriv) if deriv > 0 else math.inf
     orders = np.arange(1, k_max + 1)
-    lmk, sek = moment_and_se(orders)
-    lmk1, _ = moment_and_se(np.arange(1, k_max + 2))
+    lmk, sek, _ = moment_and_se(orders)
+    lmk1, _, _ = moment_and_se(np.arange(1, k_max + 2))
     s = _grid(mu)
-    lms, ses = moment_and_se(s)
+    lms, _, rel_s = moment_and_se(s)
     return KestenResult(
         mu=mu, stderr=stderr, method="monte_carlo", orders=orders, moments=_exp(lmk),
         moments_stderr=sek, interval=_interval_from_log_moments(lmk1, can_be_zero),
-        s=s, log_moment=lms, log_moment_stderr=np.sqrt(np.maximum(np.expm1(np.minimum(
-            emp.log_moment(2 * s) - 2 * lms, 700.0)), 0.0) / n_samples), prob_zero=prob_zero,
+        s=s, log_moment=lms, log_moment_stderr=rel_s, prob_zero=prob_zero,
         max_value=v_max, mean_log=-math.inf if can_be_zero else mean_log_pos,
         n_traders=a.size, n_samples=n_samples, description=description,
     )

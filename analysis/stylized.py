@@ -29,7 +29,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .common import as_generator, integer_array, ols_line, power_of_two_scale, real_series
+from .common import (
+    as_generator,
+    integer_array,
+    ols_line,
+    power_of_two_scale,
+    real_series,
+)
 from .correlations import autocorrelation, cumulative_variance, power_law_fit
 from .results import Result, new_axes
 
@@ -334,7 +340,7 @@ def stylized_facts(r, lags=(1, 2, 5, 10), vol_lags=(1, 2, 5, 10, 20, 50, 100),
         )
     if r.min() == r.max():
         raise ValueError(f"r: the series is constant (every value is {r[0]!r})")
-    given = dict(lags=lags, vol_lags=vol_lags, horizons=horizons)
+    given = {"lags": lags, "vol_lags": vol_lags, "horizons": horizons}
     need = {
         "lags": int(np.max(integer_array("lags", lags, 1))) + 1,
         "vol_lags": int(np.max(integer_array("vol_lags", vol_lags, 1))) + 1,

@@ -207,9 +207,9 @@ def largest_lyapunov(
     renormalize_every : int, optional
         Period of the bookkeeping renormalisations, which are the points of the running
         estimate; default ``max(100, dim, ceil(steps / MAX_CHECKPOINTS))``, so that memory stays
-        O(:data:`MAX_CHECKPOINTS` + dim) whatever ``steps``. Overflow and underflow are prevented independently
-        of it: the vector is renormalised whenever its new component exceeds 1e100, or when the
-        whole window has fallen below 1e-100.
+        O(:data:`MAX_CHECKPOINTS` + dim) whatever ``steps``. Overflow and underflow are
+        prevented independently of it: the vector is renormalised whenever its new component
+        exceeds 1e100, or when the whole window has fallen below 1e-100.
     batches : int, optional
         Consecutive batches for the batch-means standard error (``1 <= batches <= steps``);
         default ``min(100, steps)``.
@@ -297,8 +297,8 @@ def lyapunov_spectrum(
         reported in the result).
     k : int, optional
         Number of exponents, ``1 <= k <= dim`` and ``dim * k <= MAX_TANGENT_ENTRIES``.
-        Default: all ``dim`` of them, allowed only up to :data:`MAX_FULL_SPECTRUM_DIM`; a ``k`` above it is computed with a warning (the
-        cost per step grows as ``dim * k**2``).
+        Default: all ``dim`` of them, allowed only up to :data:`MAX_FULL_SPECTRUM_DIM`; a
+        ``k`` above it is computed with a warning (the cost per step grows as ``dim * k**2``).
     transient : int, optional
         Default ``max(10 * dim, steps // 100)``.
     reorthonormalize_every : int

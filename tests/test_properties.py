@@ -21,7 +21,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from analysis.correlations import autocorrelation, cumulative_variance, generalized_correlation
+from analysis.correlations import (
+    autocorrelation,
+    cumulative_variance,
+    generalized_correlation,
+)
 from analysis.kesten import binomial_moment, kesten_exponent
 from analysis.stationarity import adf_test
 from analysis.stylized import stylized_facts

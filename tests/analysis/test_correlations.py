@@ -18,6 +18,9 @@ import pytest  # noqa: E402
 from scipy.signal import fftconvolve, lfilter  # noqa: E402
 from scipy.special import gammaln  # noqa: E402
 
+# statsmodels is in the test extra: a missing install must fail, not skip the whole file.
+from statsmodels.tsa import stattools  # noqa: E402
+
 from analysis.correlations import (  # noqa: E402
     AcfResult,
     DeltaQResult,
@@ -29,9 +32,6 @@ from analysis.correlations import (  # noqa: E402
     log_spaced_taus,
     power_law_fit,
 )
-
-# statsmodels is in the test extra: a missing install must fail, not skip the whole file.
-from statsmodels.tsa import stattools  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

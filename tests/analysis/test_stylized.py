@@ -240,7 +240,8 @@ def test_bad_series():
     with pytest.raises(ValueError, match="^r: need at least 100 returns, got 50"):
         stylized_facts(np.arange(50.0), rng=0)
     # The default horizons (1, 10, 100) need ten blocks of 100: the message says so.
-    with pytest.raises(ValueError, match=r"^r: need at least 1000 returns for horizons=\(1, 10, 100\)"):
+    with pytest.raises(ValueError,
+                       match=r"^r: need at least 1000 returns for horizons=\(1, 10, 100\)"):
         stylized_facts(np.random.default_rng(0).standard_normal(500), rng=0)
     with pytest.raises(ValueError, match="^r: expected real numbers, got a boolean array"):
         stylized_facts(np.arange(2000) % 3 == 0, rng=0)
