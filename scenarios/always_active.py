@@ -18,7 +18,7 @@ import numpy as np
 from analysis.stationarity import adf_test, variance_ratio
 from market.io import return_statistics, write_frame
 
-from .common import ScenarioResult, Timer, check_sizes, pyplot, run_model, save_figure
+from .common import FIGURE_LOCK, ScenarioResult, Timer, check_sizes, pyplot, run_model, save_figure
 from .critical import CRITICAL
 
 __all__ = ["AlwaysActiveScenario", "always_active", "ADF_LONG_LAGS", "MIN_STEPS"]
@@ -125,7 +125,8 @@ def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet: bool =
                     "walk_increment_variance": float(np.var(np.diff(walk))),
                     "rest_increment_variance": float(np.var(np.diff(rest)))}
         if out is not None:
-            figures = _figures(Path(out), frame, params, radius, adf_m, adf_r)
+            with FIGURE_LOCK:
+                figures = _figures(Path(out), frame, params, radius, adf_m, adf_r)
     result = AlwaysActiveScenario(
         parameters=params, steps=steps, seed=seed, diverged=diverged, spectral_radius=radius,
         paper_capital=base["capital"],

@@ -25,7 +25,8 @@ FLAGS = {
     "capital": "--capital", "activity": "--activity", "lag": "--lag",
     "liquidity": "--liquidity", "value_noise": "--value-noise", "price_noise": "--price-noise",
     "engine": "--engine", "repeats": "--repeats", "n": "--n", "p": "--p", "alpha": "--alpha",
-    "k_max": "--n", "lyapunov_steps": "--steps",
+    "k_max": "--n", "lyapunov_steps": "--steps", "workers": "--workers",
+    "scheduler": "--scheduler", "points": "--points", "spec": "spec",
 }
 
 JOBS = {
@@ -36,6 +37,8 @@ JOBS = {
     "always-active": "the same population trading at every step: random-walk mispricing?",
     "lyapunov": "largest Lyapunov exponent against capital and activity, critical point",
     "simulate": "one model run from command-line parameters: series.csv and summary.json",
+    "sweep": "a grid of parameters x seeds from a TOML file, on Dask, resumable (Parquet)",
+    "phase": "phase diagram over capital and activity: lambda_1, tail index, critical line",
     "bench": "benchmarks: plain Mesa model vs agent engine vs compiled engine, and the analysis",
 }
 
@@ -185,6 +188,8 @@ def cmd_scenario(args) -> int:
     kwargs = {"out": out, "quiet": args.quiet}
     if args.scenario == "kesten":
         kwargs.update(n=args.n, p=args.p, alpha=args.alpha)
+    if args.scenario == "paper":
+        kwargs.update(parallel=not args.serial, workers=args.workers, scheduler=args.scheduler)
     for size in ("steps", "seeds"):
         if getattr(args, size, None) is not None:
             kwargs[size] = getattr(args, size)
@@ -196,6 +201,42 @@ def cmd_scenario(args) -> int:
             _print_json(result.to_dict())
     else:
         print(f"wrote {out}/" + ("REPORT.md" if args.scenario == "paper" else "summary.json"))
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .simulate import check_output_folder
+    from .sweep import load_spec, run_sweep
+
+    spec = load_spec(args.spec)
+    out = args.out if args.out is not None else f"results/sweep-{spec.name}"
+    check_output_folder(out)
+    table = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
+                      retry_failed=args.retry_failed, progress=False if args.quiet else None)
+    failed = int((table["status"] == "failed").sum()) if len(table) else 0
+    if args.json:
+        _print_json(table.to_dict("records"))
+    else:
+        print(f"wrote {out}/table.parquet: {len(table)} cells, {failed} failed")
+    return 0
+
+
+def cmd_phase(args) -> int:
+    from .phase import phase
+    from .simulate import check_output_folder
+
+    out = args.out if args.out is not None else "results/phase"
+    check_output_folder(out)
+    kwargs = {k: getattr(args, k) for k in ("steps", "points", "seeds")
+              if getattr(args, k) is not None}
+    if args.steps is not None:
+        kwargs["lyapunov_steps"] = args.steps
+    result = phase(out, quiet=args.quiet, scheduler=args.scheduler, workers=args.workers,
+                   **kwargs)
+    if args.json:
+        _print_json(result.to_dict())
+    else:
+        print(f"wrote {out}/REPORT.md")
     return 0
 
 
@@ -238,7 +279,18 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
         sp.add_argument("--alpha", type=_typed(_number, "alpha"), default=0.1,
                         help="c / lambda")
 
-    scenario("paper")
+    def cluster_args(sp):
+        sp.add_argument("--workers", type=_typed(int, "workers"), default=None,
+                        help="local Dask worker processes (default: one per core)")
+        sp.add_argument("--scheduler", default=None,
+                        help="address of an existing Dask scheduler, tcp://HOST:PORT")
+
+    def paper_args(sp):
+        cluster_args(sp)
+        sp.add_argument("--serial", action="store_true",
+                        help="run everything in this process, one run after another")
+
+    scenario("paper", extra=paper_args)
     scenario("kesten", sizes=(), extra=kesten_args)
     scenario("value-investors")
     scenario("critical")
@@ -266,6 +318,31 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true", help="print summary.json to stdout")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=cmd_simulate)
+
+    sw = sub.add_parser("sweep", help=JOBS["sweep"], description=JOBS["sweep"],
+                        formatter_class=_Help)
+    sw.add_argument("spec", help="the sweep's TOML file (example: docs/sweep-example.toml)")
+    sw.add_argument("--out", default=None, help="folder (default results/sweep-NAME); "
+                    "rerun over the same folder to resume")
+    cluster_args(sw)
+    sw.add_argument("--retry-failed", action="store_true", help="run failed cells again")
+    sw.add_argument("--json", action="store_true", help="print the table as JSON")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=cmd_sweep)
+
+    ph = sub.add_parser("phase", help=JOBS["phase"], description=JOBS["phase"],
+                        formatter_class=_Help)
+    ph.add_argument("--steps", type=_typed(int, "steps"), default=None,
+                    help="steps a run and of each lambda_1 (default 100000)")
+    ph.add_argument("--points", type=_typed(int, "points"), default=None,
+                    help="grid values of capital and of activity (default 7)")
+    ph.add_argument("--seeds", type=_typed(int, "seeds"), default=None,
+                    help="runs a grid point (default 1)")
+    ph.add_argument("--out", default=None, help="output folder (default results/phase)")
+    cluster_args(ph)
+    ph.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    ph.add_argument("--quiet", action="store_true", help="no progress bar")
+    ph.set_defaults(func=cmd_phase)
 
     bench = sub.add_parser("bench", help=JOBS["bench"], description=JOBS["bench"],
                            formatter_class=_Help)

@@ -9,6 +9,7 @@ every file written here).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,7 @@ from market.io import atomic_write, versions, write_json
 from market.model import progress_bar
 
 __all__ = ["ScenarioResult", "save_figure", "pyplot", "check_sizes", "run_model", "bar",
-           "Timer", "mean_and_stderr", "fmt", "spawn"]
+           "Timer", "mean_and_stderr", "fmt", "spawn", "map_tasks", "FIGURE_LOCK"]
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -146,3 +147,55 @@ def spawn(seed: int, n: int):
         model_ss, analysis_ss = child.spawn(2)
         pairs.append((np.random.default_rng(model_ss), np.random.default_rng(analysis_ss)))
     return pairs
+
+
+def single_threaded(func, *args):
+    """``func(*args)`` with BLAS and OpenMP on one thread.
+
+    A threaded BLAS sums a long dot product in an order that depends on its thread count, so
+    the last bits of a least-squares fit would depend on where a task ran (Dask's workers run
+    BLAS on one thread). One thread everywhere makes a task's result the same to the bit
+    wherever and however it runs.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return func(*args)
+
+
+def is_dask_client(executor) -> bool:
+    """True for a ``distributed.Client`` (whose ``submit`` takes ``pure=``)."""
+    return type(executor).__module__.startswith("distributed")
+
+
+def map_tasks(executor, func, arguments: list, progress=None) -> list:
+    """``[func(*args) for args in arguments]``, on ``executor`` when one is given.
+
+    ``executor`` is None (run here, in order), a ``distributed.Client`` or any
+    ``concurrent.futures.Executor``. Every task gets its own arguments, generators included,
+    so the results do not depend on where or in what order the tasks ran. Results come back
+    in the order of ``arguments``; ``progress`` (a bar) is advanced as each one arrives.
+    """
+    if executor is None:
+        out = []
+        for args in arguments:
+            out.append(single_threaded(func, *args))
+            if progress is not None:
+                progress.update(1)
+        return out
+    if is_dask_client(executor):
+        futures = [executor.submit(single_threaded, func, *args, pure=False)
+                   for args in arguments]
+    else:
+        futures = [executor.submit(single_threaded, func, *args) for args in arguments]
+    out = []
+    for future in futures:
+        out.append(future.result())
+        if progress is not None:
+            progress.update(1)
+    return out
+
+
+#: pyplot keeps global state: scenarios that run side by side in threads (``paper`` with an
+#: executor) draw their figures one at a time.
+FIGURE_LOCK = threading.RLock()

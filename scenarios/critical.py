@@ -34,7 +34,9 @@ from .common import (
     ScenarioResult,
     Timer,
     bar,
+    FIGURE_LOCK,
     check_sizes,
+    map_tasks,
     mean_and_stderr,
     pyplot,
     run_model,
@@ -198,34 +200,52 @@ def _measure(model, analysis_rng, lyapunov_steps: int) -> tuple[dict, tuple]:
     return row, (facts, delta, fit, fit_long, lyap)
 
 
+def one_run(params: dict, steps: int, j: int, model_rng, analysis_rng, lyapunov_steps: int,
+            keep: bool):
+    """One independent run, measured (a task: it can run on any worker).
+
+    With ``keep``, also what the figures need: the series thinned to about 20,000 rows, the
+    returns, and the estimates of :func:`_measure`.
+    """
+    model, diverged = run_model(params, steps, model_rng)
+    r = model.datacollector.model_vars["ret"]
+    row = {"spawn_index": j, "steps": int(r.size), "diverged": diverged,
+           "returns": return_statistics(r)}
+    if diverged is not None:
+        return row, None
+    measured, extra = _measure(model, analysis_rng, lyapunov_steps)
+    row.update(measured)
+    if not keep:
+        return row, None
+    frame = model.results()
+    thin = frame.iloc[:: max(1, len(frame) // 20000)][["price", "value", "ret"]]
+    return row, (thin, np.array(r), *extra)
+
+
 def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
-             lyapunov_steps: int = 1_000_000, quiet: bool = False,
+             lyapunov_steps: int = 1_000_000, quiet: bool = False, executor=None,
              **overrides) -> CriticalScenario:
-    """Run ``seeds`` independent critical markets and measure each (module docstring)."""
+    """Run ``seeds`` independent critical markets and measure each (module docstring).
+
+    ``executor`` (a ``distributed.Client`` or a ``concurrent.futures`` executor) runs them in
+    parallel; the numbers are the same to the bit.
+    """
     check_sizes(steps, seeds, min_steps=MIN_STEPS)
     check_sizes(lyapunov_steps)
     timer = Timer()
     params = {**CRITICAL, **overrides}
-    runs, first = [], None
     progress = bar(seeds, quiet, "critical")
-    for j, (model_rng, analysis_rng) in enumerate(spawn(seed, seeds)):
-        model, diverged = run_model(params, steps, model_rng)
-        r = model.datacollector.model_vars["ret"]
-        row = {"spawn_index": j, "steps": int(r.size), "diverged": diverged,
-               "returns": return_statistics(r)}
-        if diverged is None:
-            measured, extra = _measure(model, analysis_rng, lyapunov_steps)
-            row.update(measured)
-            if first is None:
-                first = (model.results(), model.population, *extra)
-        runs.append(row)
-        if progress is not None:
-            progress.update(1)
+    done = map_tasks(executor, one_run,
+                     [(params, steps, j, m, a, lyapunov_steps, out is not None) for j, (m, a) in
+                      enumerate(spawn(seed, seeds))], progress)
     if progress is not None:
         progress.close()
+    runs = [row for row, _ in done]
+    first = next((extra for _, extra in done if extra is not None), None)
     result = _aggregate(params, steps, seed, runs)
     if out is not None and first is not None:
-        result = _with_figures(result, Path(out), first)
+        with FIGURE_LOCK:
+            result = _with_figures(result, Path(out), first)
     result = _replace_time(result, timer)
     if out is not None:
         result.write_summary(out)
@@ -297,12 +317,11 @@ def _aggregate(params, steps, seed, runs) -> CriticalScenario:
 def _with_figures(result: CriticalScenario, out: Path, first) -> CriticalScenario:
     from dataclasses import replace
 
-    frame, population, facts, delta, fit, fit_long, lyap = first
+    thin, r, facts, delta, fit, fit_long, lyap = first
     params = result.parameters
     plt = pyplot()
     title = (f"N_v = N_tf = {params['value_investors']}, c = {params['capital']:g}, "
              f"p = {params['activity']:g}, lags {params['lag']}, first run")
-    thin = frame.iloc[:: max(1, len(frame) // 20000)]
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     axes[0].plot(thin.index, thin["price"], lw=0.6, label="log price p_n")
     axes[0].plot(thin.index, thin["value"], lw=0.6, label="log value v_n")
@@ -314,7 +333,6 @@ def _with_figures(result: CriticalScenario, out: Path, first) -> CriticalScenari
     axes[0].set_title("Figure 2: critical point\n" + title)
     figs = [save_figure(fig, out / "fig2_series.png")]
     write_frame(out / "fig2_series.csv", thin[["price", "value", "ret"]])
-    r = frame["ret"].to_numpy()
     acf_r = autocorrelation(r, nlags=200)
     acf_a = autocorrelation(r, nlags=200, absolute=True)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))

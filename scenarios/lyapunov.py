@@ -24,8 +24,10 @@ from .common import (
     ScenarioResult,
     Timer,
     bar,
+    FIGURE_LOCK,
     check_sizes,
     fmt,
+    map_tasks,
     mean_and_stderr,
     pyplot,
     save_figure,
@@ -76,9 +78,39 @@ def _across(found):
     return (values[0], found[0].stderr) if values else (float("nan"), float("nan"))
 
 
+def grid_point(nv: int, nt: int, lags: list, params: dict, kind: str, x: float, steps: int,
+               seed: int) -> dict:
+    """lambda_1 with the common ``kind`` (capital or activity) set to ``x`` (a task)."""
+    kw = dict(capital=params["capital"], activity=params["activity"])
+    kw[kind] = float(x)
+    pop = build_population(nv, nt, lag=lags, liquidity=params["liquidity"], **kw)
+    res = largest_lyapunov(pop, steps=steps, rng=seed)
+    return {"vary": kind, "value": float(x), "exponent": res.exponent, "stderr": res.stderr}
+
+
+def search(nv: int, nt: int, lags: list, params: dict, steps: int, rng, caps: tuple,
+           acts: tuple):
+    """``(c*, p*, error)`` for one lag draw: the zero crossings inside the brackets (a task)."""
+    try:
+        found_c = critical_capital(nv, nt, params["activity"], lags,
+                                   liquidity=params["liquidity"], steps=steps, rng=rng,
+                                   bracket=caps)
+        found_p = critical_activity(nv, nt, params["capital"], lags,
+                                    liquidity=params["liquidity"], steps=steps, rng=rng,
+                                    bracket=acts)
+    except ValueError as exc:  # no sign change inside the grid's range
+        return None, None, str(exc)
+    return found_c, found_p, None
+
+
 def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
-             lag_draws: int = 3, quiet: bool = False, **overrides) -> LyapunovScenario:
-    """lambda_1 against capital and activity; ``c*`` and ``p*`` over ``lag_draws`` lag draws."""
+             lag_draws: int = 3, quiet: bool = False, executor=None,
+             **overrides) -> LyapunovScenario:
+    """lambda_1 against capital and activity; ``c*`` and ``p*`` over ``lag_draws`` lag draws.
+
+    ``executor`` (a ``distributed.Client`` or a ``concurrent.futures`` executor) evaluates the
+    grid points and the searches in parallel; the numbers are the same to the bit.
+    """
     check_sizes(steps)
     check_sizes(seeds=points)
     check_sizes(seeds=lag_draws)
@@ -90,45 +122,28 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
     def lags_of(d):
         return build_population(nv, nt, capital=params["capital"], activity=params["activity"],
                                 lag=params["lag"], liquidity=params["liquidity"],
-                                rng=np.random.default_rng(draw_seeds[d])).lag[nv:]
+                                rng=np.random.default_rng(draw_seeds[d])).lag[nv:].tolist()
 
-    lags = lags_of(0)
+    draws = [lags_of(d) for d in range(lag_draws)]
     caps = np.linspace(0.5 * params["capital"], 1.5 * params["capital"], points)
     acts = np.linspace(0.5 * params["activity"], min(1.0, 1.5 * params["activity"]), points)
-    progress = bar(2 * points + 2 * lag_draws, quiet, "lyapunov")
-    rows, errors = [], []
+    progress = bar(2 * points + lag_draws, quiet, "lyapunov")
+    # Common random numbers along the grid: the same seed at every point.
     grid_seed = int(np.random.default_rng(draw_seeds[0]).integers(2**63 - 1))
-    for kind, values in (("capital", caps), ("activity", acts)):
-        for x in values:
-            kw = dict(capital=params["capital"], activity=params["activity"])
-            kw[kind] = float(x)
-            pop = build_population(nv, nt, lag=lags.tolist(), liquidity=params["liquidity"],
-                                   **kw)
-            # Common random numbers along the grid: the same seed at every point.
-            res = largest_lyapunov(pop, steps=steps, rng=grid_seed)
-            rows.append({"vary": kind, "value": float(x), "exponent": res.exponent,
-                         "stderr": res.stderr})
-            if progress is not None:
-                progress.update(1)
-    found_c, found_p = [], []
-    for d in range(lag_draws):
-        draw = lags if d == 0 else lags_of(d)
-        search_rng = np.random.default_rng(draw_seeds[d].spawn(1)[0])
-        try:
-            found_c.append(critical_capital(nv, nt, params["activity"], draw.tolist(),
-                                            liquidity=params["liquidity"], steps=steps,
-                                            rng=search_rng,
-                                            bracket=(float(caps[0]), float(caps[-1]))))
-            found_p.append(critical_activity(nv, nt, params["capital"], draw.tolist(),
-                                             liquidity=params["liquidity"], steps=steps,
-                                             rng=search_rng,
-                                             bracket=(float(acts[0]), float(acts[-1]))))
-        except ValueError as exc:  # no sign change inside the grid's range
-            errors.append(str(exc))
-        if progress is not None:
-            progress.update(2)
+    tasks = [(grid_point, (nv, nt, draws[0], params, kind, float(x), steps, grid_seed))
+             for kind, values in (("capital", caps), ("activity", acts)) for x in values]
+    tasks += [(search, (nv, nt, draws[d], params, steps,
+                        np.random.default_rng(draw_seeds[d].spawn(1)[0]),
+                        (float(caps[0]), float(caps[-1])), (float(acts[0]), float(acts[-1]))))
+              for d in range(lag_draws)]
+    done = map_tasks(executor, _call, tasks, progress)
     if progress is not None:
         progress.close()
+    rows = done[: 2 * points]
+    found = done[2 * points:]
+    found_c = [c for c, _, err in found if err is None]
+    found_p = [p for _, p, err in found if err is None]
+    errors = [err for _, _, err in found if err is not None]
     c_mean, c_se = _across(found_c)
     p_mean, p_se = _across(found_p)
     result = LyapunovScenario(
@@ -141,11 +156,16 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
                                  for d, f in enumerate(found_p)],
         search_errors=errors)
     if out is not None:
-        result = replace(result, figures=_figures(Path(out), result, len(found_c)))
+        with FIGURE_LOCK:
+            result = replace(result, figures=_figures(Path(out), result, len(found_c)))
     result = replace(result, wall_seconds=timer.elapsed)
     if out is not None:
         result.write_summary(out)
     return result
+
+
+def _call(func, args):
+    return func(*args)
 
 
 def _figures(out: Path, result: LyapunovScenario, draws: int) -> tuple:

@@ -17,31 +17,54 @@ from .value_investors import value_investors
 
 __all__ = ["paper", "ALWAYS_ACTIVE_MAX_STEPS"]
 
+
 #: The always-active run asks every trader at every step; ``--steps`` is capped here for it.
 ALWAYS_ACTIVE_MAX_STEPS = 50_000
 
 
 def paper(out="results/paper", steps: int | None = None, seeds: int | None = None,
-          quiet: bool = False) -> dict:
+          quiet: bool = False, parallel: bool = True, workers: int | None = None,
+          scheduler: str | None = None, client=None) -> dict:
     """Run every scenario into ``out/<scenario>/`` and write ``out/REPORT.md``.
 
-    ``steps`` and ``seeds``, when given, replace each scenario's defaults. Returns the
-    scenario results by name; ``out/summary.json`` holds every claim with its verdict.
+    ``steps`` and ``seeds``, when given, replace each scenario's defaults. With ``parallel``
+    (the default) the independent runs of every scenario go to one Dask cluster
+    (:func:`scenarios.executor.dask_client`: a local one of ``workers`` processes, one per core
+    by default, or ``scheduler``'s, or ``client``) and the scenarios are driven side by side,
+    so that the cluster always has work; the numbers are the same to the bit as serially.
+    Returns the scenario results by name; ``out/summary.json`` holds every claim with its
+    verdict.
     """
     check_sizes(steps, seeds)
     timer = Timer()
     out = Path(out)
     scale = {} if steps is None else {"steps": steps}
     many = {} if seeds is None else {"seeds": seeds}
-    results = {"kesten": kesten(out / "kesten")}
-    results["value-investors"] = value_investors(out / "value-investors", quiet=quiet,
-                                                 **scale, **many)
-    results["critical"] = critical(out / "critical", quiet=quiet, **scale, **many,
-                                   **({} if steps is None else {"lyapunov_steps": steps}))
-    results["always-active"] = always_active(
-        out / "always-active", quiet=quiet,
-        **({} if steps is None else {"steps": min(steps, ALWAYS_ACTIVE_MAX_STEPS)}))
-    results["lyapunov"] = lyapunov(out / "lyapunov", quiet=quiet, **scale)
+    jobs = {
+        "kesten": lambda ex: kesten(out / "kesten"),
+        "value-investors": lambda ex: value_investors(out / "value-investors", quiet=quiet,
+                                                      executor=ex, **scale, **many),
+        "critical": lambda ex: critical(
+            out / "critical", quiet=quiet, executor=ex, **scale, **many,
+            **({} if steps is None else {"lyapunov_steps": steps})),
+        "always-active": lambda ex: always_active(
+            out / "always-active", quiet=quiet,
+            **({} if steps is None else {"steps": min(steps, ALWAYS_ACTIVE_MAX_STEPS)})),
+        "lyapunov": lambda ex: lyapunov(out / "lyapunov", quiet=quiet, executor=ex, **scale),
+    }
+    if not parallel:
+        results = {name: job(None) for name, job in jobs.items()}
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        from .executor import dask_client
+
+        with dask_client(scheduler, workers, client) as ex:
+            # Kesten's closed form and the one always-active run compute here, in their
+            # driver threads, beside the cluster's tasks.
+            with ThreadPoolExecutor(len(jobs)) as drivers:
+                pending = {name: drivers.submit(job, ex) for name, job in jobs.items()}
+                results = {name: f.result() for name, f in pending.items()}
     elapsed = timer.elapsed
     write_text(out / "REPORT.md", render(results, elapsed))
     write_json(out / "summary.json", {

@@ -25,7 +25,7 @@ __all__ = ["simulate", "MODEL_KEYWORDS", "check_memory", "check_output_folder"]
 MODEL_KEYWORDS = {
     name: p.default
     for name, p in inspect.signature(FarmerModel).parameters.items()
-    if name not in ("rng", "divergence_threshold", "record_active")
+    if name not in ("rng", "divergence_threshold", "record_active", "agent_reporters")
 }
 
 

@@ -22,7 +22,9 @@ from .common import (
     ScenarioResult,
     Timer,
     bar,
+    FIGURE_LOCK,
     check_sizes,
+    map_tasks,
     mean_and_stderr,
     pyplot,
     run_model,
@@ -71,31 +73,41 @@ class ValueInvestorsScenario(ScenarioResult):
         return len(self.runs)
 
 
+def one_run(params: dict, steps: int, j: int, model_rng, analysis_rng, keep: bool):
+    """One independent run and its tail index (a task: it can run on any worker)."""
+    model, diverged = run_model(params, steps, model_rng)
+    r = model.datacollector.model_vars["ret"]  # a view: no copy of the other columns
+    est = tail_index(r, rng=analysis_rng)
+    row = {"spawn_index": j, "steps": int(r.size), "diverged": diverged,
+           "tail_index": est.alpha, "stderr": est.stderr, "k": est.k,
+           "k_method": est.method, "returns": return_statistics(r)}
+    return row, ((np.array(r), est) if keep else None)
+
+
 def value_investors(out=None, steps: int = 4_000_000, seeds: int = 4, seed: int = 2001,
-                    quiet: bool = False, **overrides) -> ValueInvestorsScenario:
-    """Run ``seeds`` independent markets of ``steps`` steps; estimate each run's tail index."""
+                    quiet: bool = False, executor=None, **overrides) -> ValueInvestorsScenario:
+    """Run ``seeds`` independent markets of ``steps`` steps; estimate each run's tail index.
+
+    ``executor`` (a ``distributed.Client`` or a ``concurrent.futures`` executor) runs the
+    independent runs in parallel; the numbers are the same to the bit.
+    """
     check_sizes(steps, seeds, min_steps=MIN_STEPS)
     timer = Timer()
     params = {**VALUE_ONLY, **overrides}
     mu = kesten_exponent(params["value_investors"], params["activity"],
                          params["capital"] / params["liquidity"]).mu
-    runs, first = [], None
     progress = bar(seeds, quiet, "value-investors")
-    for j, (model_rng, analysis_rng) in enumerate(spawn(seed, seeds)):
-        model, diverged = run_model(params, steps, model_rng)
-        r = model.datacollector.model_vars["ret"]  # a view: no copy of the other columns
-        est = tail_index(r, rng=analysis_rng)
-        runs.append({"spawn_index": j, "steps": int(r.size), "diverged": diverged,
-                     "tail_index": est.alpha, "stderr": est.stderr, "k": est.k,
-                     "k_method": est.method, "returns": return_statistics(r)})
-        if first is None:
-            first = (r, est)
-        if progress is not None:
-            progress.update(1)
+    done = map_tasks(executor, one_run,
+                     [(params, steps, j, m, a, j == 0) for j, (m, a) in
+                      enumerate(spawn(seed, seeds))], progress)
     if progress is not None:
         progress.close()
+    runs, first = [row for row, _ in done], done[0][1]
     tails = mean_and_stderr([x["tail_index"] for x in runs])
-    figures = () if out is None else _figures(Path(out), params, mu, *first)
+    figures = ()
+    if out is not None:
+        with FIGURE_LOCK:
+            figures = _figures(Path(out), params, mu, *first)
     result = ValueInvestorsScenario(
         parameters=params, steps=steps, seed=seed, kesten_mu=float(mu), runs=runs,
         tail_index_mean=tails.mean, tail_index_se=tails.stderr, figures=figures,

@@ -1,0 +1,256 @@
+"""Sweeps on real Dask clusters: equal to a serial run, resumable after SIGKILL, clear errors.
+
+Every cluster here is real: a ``LocalCluster`` of worker processes, or a ``dask scheduler``
+and a ``dask worker`` started as separate processes on 127.0.0.1. Tables are compared without
+the columns that say where and how long a cell ran.
+"""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from scenarios.sweep import SweepSpec, cells_of, load_spec, load_table, run_cell, run_sweep
+
+ROOT = Path(__file__).resolve().parents[2]
+WHERE = ["worker", "seconds"]
+
+SMALL = dict(
+    base={"value_investors": 50, "trend_followers": 50, "activity": 0.05, "lag": "1:10"},
+    grid={"capital": [0.05, 0.1], "activity": [0.02, 0.05]},
+    seeds=2, seed=7, steps=2000,
+    measures={"lyapunov": {"steps": 2000}, "tail_index": {"k": 50}, "acf": {"lags": [1, 2]},
+              "variance": {}, "kurtosis": {}},
+    name="small",
+)
+
+
+def _same(a: pd.DataFrame, b: pd.DataFrame):
+    a = a.drop(columns=WHERE).reset_index(drop=True)
+    b = b.drop(columns=WHERE).reset_index(drop=True)
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def _serial(spec):
+    rows = [run_cell(spec.to_dict(), *cell) for cell in cells_of(spec)]
+    return pd.DataFrame(rows).sort_values("cell").reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as lc, Client(lc) as client:
+        yield client
+
+
+def test_sweep_on_two_workers_equals_the_serial_sweep_to_the_bit(cluster, tmp_path):
+    spec = SweepSpec(**SMALL)
+    table = run_sweep(spec, tmp_path / "sweep", client=cluster, progress=False)
+    assert len(table) == 8 and set(table["status"]) == {"ok"}
+    assert table["worker"].str.startswith("tcp://127.0.0.1:").all()
+    _same(table, _serial(spec).reindex(columns=table.columns))
+    on_disk = pd.read_parquet(tmp_path / "sweep" / "table.parquet")
+    _same(on_disk, table)
+
+
+def test_a_cell_does_not_depend_on_the_other_cells():
+    spec = SweepSpec(**SMALL)
+    more = SweepSpec(**{**SMALL, "seeds": 3})
+    cell = cells_of(spec)[1]
+    assert cell[0] == cells_of(more)[1][0]
+    a, b = run_cell(spec.to_dict(), *cell), run_cell(more.to_dict(), *cell)
+    assert {k: v for k, v in a.items() if k not in WHERE} == \
+        {k: v for k, v in b.items() if k not in WHERE}
+
+
+def test_rerun_skips_finished_cells_and_another_spec_is_refused(cluster, tmp_path):
+    spec = SweepSpec(**SMALL)
+    first = run_sweep(spec, tmp_path, client=cluster, progress=False)
+    stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()}
+    again = run_sweep(spec, tmp_path, client=cluster, progress=False)
+    assert stamps == {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()}
+    pd.testing.assert_frame_equal(first, again)
+    with pytest.raises(ValueError, match="out: .* holds another sweep"):
+        run_sweep(SweepSpec(**{**SMALL, "steps": 3000}), tmp_path, client=cluster)
+
+
+def test_a_measure_that_raises_is_a_failed_cell_not_a_stopped_sweep(cluster, tmp_path):
+    spec = SweepSpec(**{**SMALL, "measures": {
+        "variance": {}, "bad": {"function": "tests.scenarios.sweep_measures:broken"}}})
+    table = run_sweep(spec, tmp_path, client=cluster, progress=False)
+    assert len(table) == 8 and set(table["status"]) == {"failed"}
+    assert table["error"].str.contains("RuntimeError: this measure always fails").all()
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"base": {"bogus": 1}}, r"base: unknown parameter 'bogus'"),
+    ({"grid": {}}, r"grid: empty"),
+    ({"grid": {"capital": []}}, r"grid.capital: expected a non-empty list"),
+    ({"grid": {"capital": ["lots"]}}, r"point 0 .*capital"),
+    ({"grid": {"capital": [-0.1]}}, r"point 0 .*capital"),
+    ({"seeds": 0}, r"seeds: expected an integer >= 1"),
+    ({"steps": 1.5}, r"steps: expected an integer"),
+    ({"engine": "fast"}, r"engine: expected one of"),
+    ({"measures": {"nonesuch": {}}}, r"measures.nonesuch: unknown measure"),
+    ({"measures": {"x": {"function": "no.such.module:f"}}}, r"measures.x: cannot import"),
+    ({"steps": 0}, r"measures.tail_index: needs a simulated series"),
+])
+def test_a_bad_specification_names_its_field_before_any_work(change, match):
+    with pytest.raises(ValueError, match=match):
+        SweepSpec(**{**SMALL, **change})
+
+
+SPEC_TOML = """
+[sweep]
+name = "cli"
+seeds = 2
+seed = 3
+steps = 2000
+
+[base]
+value_investors = 50
+trend_followers = 50
+activity = 0.05
+lag = "1:10"
+
+[grid]
+capital = [0.05, 0.1, 0.15]
+
+[measures]
+variance = {}
+slow = { function = "tests.scenarios.sweep_measures:slow_mean", seconds = %s }
+"""
+
+
+def _spec_file(tmp_path, seconds=0.0) -> Path:
+    path = tmp_path / "spec.toml"
+    path.write_text(SPEC_TOML % seconds)
+    return path
+
+
+def _run_py(*argv, timeout=300, **kw):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, str(ROOT / "run.py"), *map(str, argv)], cwd=ROOT,
+                          env=env, capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def test_bad_toml_is_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[grid]\ncapital = [0.1]\n[base]\nlag = 2.5\n")
+    proc = _run_py("sweep", bad, "--out", tmp_path / "out", timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "lag" in proc.stderr
+    assert load_spec(_spec_file(tmp_path)).seeds == 2
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def scheduler_and_worker(tmp_path):
+    """A ``dask scheduler`` and a ``dask worker`` as separate processes on 127.0.0.1."""
+    port = _free_port()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    bindir = Path(sys.executable).parent
+    sched = subprocess.Popen([str(bindir / "dask"), "scheduler", "--host", "127.0.0.1",
+                              "--port", str(port), "--no-dashboard"], cwd=ROOT, env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    address = f"tcp://127.0.0.1:{port}"
+    worker = subprocess.Popen([str(bindir / "dask"), "worker", address, "--nthreads", "1",
+                               "--host", "127.0.0.1", "--no-dashboard", "--name", "tester"],
+                              cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        from distributed import Client
+
+        with Client(address, timeout="60s") as c:
+            c.wait_for_workers(1, timeout=60)
+        yield address
+    finally:
+        for proc in (worker, sched):
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def test_run_py_sweep_on_a_scheduler_started_by_hand(scheduler_and_worker, tmp_path):
+    out = tmp_path / "out"
+    proc = _run_py("sweep", _spec_file(tmp_path), "--out", out, "--scheduler",
+                   scheduler_and_worker, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    table = load_table(out)
+    assert len(table) == 6 and set(table["status"]) == {"ok"}
+    assert set(table["worker"]) == {table["worker"].iloc[0]}
+    assert table["worker"].iloc[0].startswith("tcp://127.0.0.1:")
+    spec = load_spec(_spec_file(tmp_path))
+    _same(table, _serial(spec).reindex(columns=table.columns))
+
+
+def test_driver_killed_mid_sweep_resumes_with_nothing_lost_or_twice(tmp_path):
+    spec_path = _spec_file(tmp_path, seconds=1.0)
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, str(ROOT / "run.py"), "sweep", str(spec_path),
+                             "--out", str(out), "--workers", "1", "--quiet"], cwd=ROOT,
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if len(list((out / "cells").glob("*.parquet"))) >= 2:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.stderr.read().decode()
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its local cluster, at once
+    proc.wait(timeout=30)
+    finished = {p.name for p in (out / "cells").glob("*.parquet")}
+    assert 2 <= len(finished) < 6
+    again = _run_py("sweep", spec_path, "--out", out, "--workers", "1", "--quiet")
+    assert again.returncode == 0, again.stderr
+    table = load_table(out)
+    assert sorted(table["cell"]) == [c[0] for c in cells_of(load_spec(spec_path))]
+    assert table["cell"].is_unique
+    spec = load_spec(spec_path)
+    _same(table, _serial(spec).reindex(columns=table.columns))
+
+
+def test_a_worker_killed_mid_cell_is_replaced_and_the_cell_retried(tmp_path):
+    from distributed import Client, LocalCluster
+
+    spec = SweepSpec(**{**SMALL, "grid": {"capital": [0.05, 0.1]}, "seeds": 2, "measures": {
+        "slow": {"function": "tests.scenarios.sweep_measures:slow_mean", "seconds": 2.0}}})
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as lc, Client(lc) as client:
+        pids = client.run(os.getpid)
+        result = {}
+        thread = threading.Thread(target=lambda: result.update(
+            table=run_sweep(spec, tmp_path, client=client, progress=False)))
+        thread.start()
+        victim = None
+        deadline = time.time() + 60
+        while victim is None and time.time() < deadline:
+            busy = [w for w, tasks in client.processing().items() if tasks]
+            victim = busy[0] if busy else None
+            time.sleep(0.05)
+        assert victim is not None
+        time.sleep(0.5)  # inside the cell's sleep
+        os.kill(pids[victim], signal.SIGKILL)
+        thread.join(timeout=240)
+        assert not thread.is_alive()
+    table = result["table"]
+    assert len(table) == 4 and set(table["status"]) == {"ok"}
+    _same(table, _serial(spec).reindex(columns=table.columns))
