@@ -139,6 +139,17 @@ class SeriesCollector(mesa.DataCollector):
         """Declare ``rows`` rows recorded in all (absolute, so calling it twice is harmless)."""
         self._n = rows
 
+    def add_agent_reporters(self, reporters: dict) -> None:
+        """Add Mesa agent reporters (name -> attribute name, function, or [function, args])."""
+        if not isinstance(reporters, dict):
+            raise ValueError(f"agent_reporters: expected a dict of name -> reporter, got "
+                             f"{reporters!r}")
+        for name, reporter in reporters.items():
+            if not (isinstance(reporter, (str, list)) or callable(reporter)):
+                raise ValueError(f"agent_reporters: reporter {name!r} must be an attribute "
+                                 f"name or a function of a trader, got {reporter!r}")
+            self._new_agent_reporter(name, reporter)
+
     def _record_agents(self, model):
         """Mesa's agent records, for the model's current traders only (row order)."""
         reporters = tuple(self.agent_reporters.values())

@@ -164,12 +164,6 @@ class FarmerModel(mesa.Model):
         See :class:`MarketDivergence`.
     record_active : bool
         Keep every step's active set (see :meth:`active_sets`); memory O(steps * N * p).
-    agent_reporters : dict, optional
-        Mesa agent reporters (name -> attribute name or function of a trader), collected for
-        every current trader after every step of the agent engine; read them with
-        ``model.datacollector.get_agent_vars_dataframe()``. The compiled engine does not
-        collect them: with reporters, ``engine="auto"`` runs the agents and
-        ``engine="compiled"`` is refused.
 
     Attributes
     ----------
@@ -213,7 +207,6 @@ class FarmerModel(mesa.Model):
         rng=None,
         divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD,
         record_active: bool = False,
-        agent_reporters: dict | None = None,
     ):
         if rng is None:
             rng = int(np.random.SeedSequence().entropy)
@@ -227,10 +220,6 @@ class FarmerModel(mesa.Model):
         ):
             raise ValueError(
                 f"divergence_threshold: expected a number > 0, got {divergence_threshold!r}"
-            )
-        if agent_reporters is not None and not isinstance(agent_reporters, dict):
-            raise ValueError(
-                f"agent_reporters: expected a dict of name -> reporter, got {agent_reporters!r}"
             )
         super().__init__(rng=gen)
         # Mesa wraps step() in its own scheduler (an event list in Mesa >= 3.4); this model is
@@ -262,9 +251,28 @@ class FarmerModel(mesa.Model):
         self.price = self.value = self.ret = self.eta = self.xi = self.net_order = 0.0
         self.active_value = self.active_trend = 0
         self.diverged: MarketDivergence | None = None
-        self.datacollector = SeriesCollector(agent_reporters=agent_reporters)
+        self.datacollector = SeriesCollector()
         self._active_sets = ActiveSets() if record_active else None
         self._sampling_plan()  # built now, so that run() starts in O(1)
+
+    def collect_agents(self, agent_reporters: dict) -> None:
+        """Collect Mesa agent reporters for every current trader after every step.
+
+        Parameters
+        ----------
+        agent_reporters : dict
+            As Mesa's ``DataCollector(agent_reporters=...)``: name -> attribute name (e.g.
+            ``{"holdings": "holdings"}``), function of a trader, or ``[function, args]``.
+            Collected from the next step on, for the traders only (not the market maker); read
+            them with ``model.datacollector.get_agent_vars_dataframe()``.
+
+        Notes
+        -----
+        The records are Python objects, one per trader and step: meant for short runs. Only
+        the agent engine collects them: once a model has agent reporters, ``engine="auto"``
+        runs the agents and ``engine="compiled"`` is refused (``ValueError``).
+        """
+        self.datacollector.add_agent_reporters(agent_reporters)
 
     # ------------------------------------------------------------------ the traders
     @property

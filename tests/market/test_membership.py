@@ -321,8 +321,8 @@ def test_good_values_through_properties_write_their_own_row():
 
 # ---------------------------------------------------------------------------- reporters
 def test_agent_reporters_collect_each_step_on_the_agent_engine():
-    model = FarmerModel(3, 2, capital=0.1, activity=1.0, lag=1, rng=3,
-                        agent_reporters={"holdings": "holdings", "twice": lambda a: 2 * a.cash})
+    model = FarmerModel(3, 2, capital=0.1, activity=1.0, lag=1, rng=3)
+    model.collect_agents({"holdings": "holdings", "twice": lambda a: 2 * a.cash})
     model.run(5, engine="auto")
     late = ValueInvestor(model, 0.1, 1.0)
     model.run(2, engine="agents")
@@ -338,6 +338,12 @@ def test_agent_reporters_collect_each_step_on_the_agent_engine():
     model.run(model_module.AUTO_COMPILED_STEPS, engine="auto")  # auto runs the agents
     assert frame.index.get_level_values("Step").max() < model.steps
     assert model.datacollector.get_agent_vars_dataframe().index[-1][0] == model.steps
+
+
+@pytest.mark.parametrize("bad", [["holdings"], {"x": 3}, "holdings"])
+def test_bad_agent_reporters_are_refused(bad):
+    with pytest.raises(ValueError, match="^agent_reporters"):
+        FarmerModel(2, 0, rng=1).collect_agents(bad)
 
 
 # ---------------------------------------------------------------------------- run limits
