@@ -263,6 +263,15 @@ class TraderBook:
         rec[rows, ACTIVATIONS] += 1.0
         rec[rows, LAST_ACTIVE_STEP] = step
 
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        del state["cells"]  # a memoryview cannot be pickled; it is rebuilt from rec
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.cells = memoryview(self.rec)
+
     def __len__(self):
         return int(self._alive[: self.n].sum())
 

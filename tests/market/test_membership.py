@@ -408,3 +408,19 @@ def test_divergence_still_stops_compiled_runs_in_chunks(monkeypatch):
     with pytest.raises(MarketDivergence) as info:
         model.run(2000, engine="compiled")
     assert model.steps == info.value.step == len(model.results())
+
+
+def test_a_model_survives_pickling_and_deep_copies():
+    import copy
+    import pickle
+
+    model = base(seed=2)
+    model.run(20, engine="agents")
+    twins = [copy.deepcopy(model), pickle.loads(pickle.dumps(model))]
+    for m in [model, *twins]:
+        Contrarian(m, 0.02, 0.5, 2)
+        m.run(1500, engine="compiled")
+    for twin in twins:
+        assert twin.traders[0].model is twin
+        assert twin.trader_book.rec is not model.trader_book.rec
+        assert_same_run(model, twin, check_unique_id=False)
