@@ -140,7 +140,7 @@ def _register_many(model, cls: type, agents: list) -> None:
         registry = model._agents
         by_type = model._agents_by_type
         everyone = model._all_agents._agents.data
-    except AttributeError:
+    except AttributeError:  # not the layout of Mesa 3.x: one registration at a time
         for agent in agents:
             model.register_agent(agent)
         return

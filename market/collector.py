@@ -81,7 +81,7 @@ class ActiveSets:
         self._used = used
 
     def set_length(self, steps: int, used: int) -> None:
-        """Declare ``steps`` steps recorded in all, using ``used`` entries (absolute, idempotent)."""
+        """Declare ``steps`` steps recorded, ``used`` entries in use (absolute: idempotent)."""
         self._n = steps
         self._used = used
 

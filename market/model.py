@@ -58,7 +58,14 @@ import mesa
 import numpy as np
 import pandas as pd
 
-from agents import MarketMaker, MarketState, Trader, TraderBook, TrendFollower, ValueInvestor
+from agents import (
+    MarketMaker,
+    MarketState,
+    Trader,
+    TraderBook,
+    TrendFollower,
+    ValueInvestor,
+)
 from agents.market_maker import check_noise
 
 from . import kernels
@@ -470,7 +477,7 @@ class FarmerModel(mesa.Model):
         if engine not in ENGINES:
             raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
         self._check_alive()
-        sampler, _, _, _, _, expected_active = self._sampling_plan()
+        expected_active = self._sampling_plan()[-1]
         self._check_memory(steps, expected_active)
         if engine == "auto":
             engine = (

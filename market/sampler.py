@@ -42,6 +42,40 @@ MAX_EXACT_BINS = 16
 #: Rate stored for the bin of always-active traders (no draws).
 ALWAYS = -1.0
 
+#: :meth:`ActivationSampler.draw` draws the exponentials of a bin without thinning in blocks
+#: when it expects at least this many per step (a numpy call per draw costs ~0.3 us).
+BULK_DRAWS = 24
+
+
+def _exact_bin_in_blocks(rng, pos, last, c, block, members, picked):
+    """The draws of one bin without thinning, as the one-at-a-time loop makes them.
+
+    ``rng.standard_exponential(m)`` gives the same numbers as ``m`` single calls, in order,
+    and the loop's positions are a cumulative sum of the gaps, so a block of draws is walked
+    with numpy. The block is drawn after saving the generator's state; if the bin ends after
+    ``used < m`` of its numbers, the state is restored and exactly ``used`` are drawn again,
+    so that the generator ends where the one-at-a-time loop leaves it. The comparisons are
+    those of the loop (a float64 against an integer below 2**53: exact).
+    """
+    bit_generator = rng.bit_generator
+    limit = float(last - pos + 1)  # any gap this large ends the bin: clip before int()
+    while True:
+        saved = bit_generator.state
+        skip = rng.standard_exponential(block) * c
+        gap = 1 + np.minimum(skip, limit).astype(np.int64)
+        after = pos + np.cumsum(gap)
+        before = after - gap
+        stop = np.flatnonzero(skip >= last - before)
+        if stop.size:
+            used = int(stop[0]) + 1
+            picked.extend(members[after[: used - 1]].tolist())
+            if used < block:
+                bit_generator.state = saved
+                rng.standard_exponential(used)
+            return
+        picked.extend(members[after].tolist())
+        pos = int(after[-1])
+
 
 class ActivationSampler:
     """Draws the set of active traders of one step.
@@ -110,9 +144,16 @@ class ActivationSampler:
         """
         if self._lists is None:
             ptr = self.bin_ptr.tolist()
-            exact = [bool((self.accept[lo:hi] >= 1.0).all()) for lo, hi in zip(ptr, ptr[1:])]
+            rates = self.bin_rate.tolist()
+            bins = []
+            for lo, hi, c in zip(ptr, ptr[1:], rates):
+                exact = bool((self.accept[lo:hi] >= 1.0).all())
+                # Exponentials the bin draws per step: about one per candidate, plus one.
+                expected = (hi - lo) / (c + 1.0) + 1.0 if c != ALWAYS else 0.0
+                block = int(1.25 * expected) + 8 if exact and expected >= BULK_DRAWS else 0
+                bins.append((lo, hi, c, exact, block))
             self._lists = (
-                list(zip(ptr[:-1], ptr[1:], self.bin_rate.tolist(), exact)),
+                bins,
                 self.members.tolist(),
                 self.accept.tolist(),
             )
@@ -120,12 +161,15 @@ class ActivationSampler:
         exponential = rng.standard_exponential
         uniform = rng.random
         picked = []
-        for lo, hi, c, exact in bins:
+        for lo, hi, c, exact, block in bins:
             if c == ALWAYS:
                 picked.extend(members[lo:hi])
                 continue
             pos = lo - 1
             last = hi - 1
+            if block:
+                _exact_bin_in_blocks(rng, pos, last, c, block, self.members, picked)
+                continue
             while True:
                 skip = exponential() * c
                 if skip >= last - pos:
