@@ -193,3 +193,32 @@ def test_traders_and_steps_are_independent():
         # Overlapping pairs: the variance is at most about 3x the independent one.
         assert abs(again - q) < 5 * math.sqrt(3 * q * (1 - q) / (steps - 1)) + 1e-12, i
 
+
+
+@pytest.mark.parametrize("bulk_from", [1, None])
+@pytest.mark.parametrize("activity", [
+    np.full(40, 0.5),                                    # one bin, often past its first block
+    np.concatenate([np.full(3000, 0.01), np.full(500, 0.3), np.full(20, 1.0)]),
+    np.repeat([0.9, 0.6, 0.2, 0.05], 60),                # exact bins of distinct values
+])
+def test_block_draws_equal_one_at_a_time_draws(monkeypatch, activity, bulk_from):
+    """Bins without thinning walked in numpy blocks draw exactly what the compiled loop does."""
+    import market.sampler as module
+
+    if bulk_from is not None:  # every exact bin in blocks, also small ones that overrun them
+        monkeypatch.setattr(module, "BULK_DRAWS", bulk_from)
+    sampler = ActivationSampler(activity)
+    a, b = np.random.default_rng(11), np.random.default_rng(11)
+    out_a = np.empty(activity.size, dtype=np.int64)
+    out_b = np.empty(activity.size, dtype=np.int64)
+    overran = 0
+    for _ in range(3000):
+        k = sampler.draw(a, out_a)
+        j = sample_active(b, sampler.members, sampler.bin_ptr, sampler.bin_rate, sampler.accept,
+                          out_b)
+        assert k == j and np.array_equal(out_a[:k], out_b[:j])
+        blocks = [entry[4] for entry in sampler._lists[0] if entry[4]]
+        overran += bool(blocks) and k >= min(blocks)
+    assert a.bit_generator.state == b.bit_generator.state
+    if bulk_from is not None and activity.size == 40:
+        assert overran > 0  # the path that draws a second block was taken
