@@ -90,12 +90,15 @@ def _typed(convert, what):
 
 
 def _flag_message(message: str) -> str:
-    """Name the flag, not the library's parameter, at the head of an error message."""
-    match = re.match(r"^([A-Za-z_][A-Za-z0-9_]*)(\[[^\]]*\])?:", message)
-    if match and match.group(1) in FLAGS:
-        return FLAGS[match.group(1)] + (match.group(2) or "") + message[match.end(1) +
-                                                                         len(match.group(2) or ""):]
-    return message
+    """Name the flags, not the library's parameters, at the head of an error message."""
+    match = re.match(r"^([A-Za-z_]\w*(?:, [A-Za-z_]\w*)*)(\[[^\]]*\])?:", message)
+    if not match:
+        return message
+    names = match.group(1).split(", ")
+    if not all(name in FLAGS for name in names):
+        return message
+    head = ", ".join(FLAGS[name] for name in names)
+    return head + message[match.end(1):]
 
 
 def _join_negative_values(argv: list[str]) -> list[str]:

@@ -6,13 +6,16 @@ from pathlib import Path
 
 from market.io import write_json, write_text
 
+from .always_active import MIN_STEPS as AA_MIN_STEPS
 from .always_active import always_active
 from .claims import evaluate
 from .common import Timer, check_sizes
+from .critical import MIN_STEPS as CRITICAL_MIN_STEPS
 from .critical import critical
 from .kesten import kesten
 from .lyapunov import lyapunov
 from .report import render
+from .value_investors import MIN_STEPS as VI_MIN_STEPS
 from .value_investors import value_investors
 
 __all__ = ["paper", "ALWAYS_ACTIVE_MAX_STEPS"]
@@ -35,7 +38,8 @@ def paper(out="results/paper", steps: int | None = None, seeds: int | None = Non
     Returns the scenario results by name; ``out/summary.json`` holds every claim with its
     verdict.
     """
-    check_sizes(steps, seeds)
+    # Every scenario's minimum, checked before the first one writes anything.
+    check_sizes(steps, seeds, min_steps=max(VI_MIN_STEPS, CRITICAL_MIN_STEPS, AA_MIN_STEPS))
     timer = Timer()
     out = Path(out)
     scale = {} if steps is None else {"steps": steps}
