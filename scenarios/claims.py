@@ -227,20 +227,17 @@ def _lyapunov(s):
                     f"runs ({how})", how)
 
 
-def _critical_capital(s):
-    ly = s["lyapunov"]
-    n = len(ly.critical_capital_draws)
-    return Measured(ly.critical_capital, ly.critical_capital_stderr,
-                    f"{_fmt(ly.critical_capital, ly.critical_capital_stderr, 4)} over {n} lag "
-                    "draws", "mean over lag draws, error between draws")
+def _zero_crossing(kind: str):
+    """The measured ``c*`` (kind "capital") or ``p*`` ("activity") over lag draws."""
 
+    def measure(s):
+        ly = s["lyapunov"]
+        value, se = getattr(ly, f"critical_{kind}"), getattr(ly, f"critical_{kind}_stderr")
+        n = len(getattr(ly, f"critical_{kind}_draws"))
+        return Measured(value, se, f"{_fmt(value, se, 4)} over {n} lag draws",
+                        "mean over lag draws, error between draws")
 
-def _critical_activity(s):
-    ly = s["lyapunov"]
-    n = len(ly.critical_activity_draws)
-    return Measured(ly.critical_activity, ly.critical_activity_stderr,
-                    f"{_fmt(ly.critical_activity, ly.critical_activity_stderr, 4)} over {n} lag "
-                    "draws", "mean over lag draws, error between draws")
+    return measure
 
 
 def _tails(s):
@@ -395,10 +392,12 @@ CLAIMS = (
     Claim("lyapunov", "c = 0.08, p = 0.01 is the zero-Lyapunov (critical) point",
           "lambda_1 = 0", _lyapunov,
           lambda m: consistent(m.value, m.stderr, PAPER["critical_lyapunov"])),
-    Claim("critical-capital", "critical capital at p = 0.01", "0.08", _critical_capital,
+    Claim("critical-capital", "critical capital at p = 0.01", "0.08",
+          _zero_crossing("capital"),
           lambda m: consistent(m.value, m.stderr, PAPER["critical_capital"],
                                CAPITAL_TOLERANCE)),
-    Claim("critical-activity", "critical activity at c = 0.08", "0.01", _critical_activity,
+    Claim("critical-activity", "critical activity at c = 0.08", "0.01",
+          _zero_crossing("activity"),
           lambda m: consistent(m.value, m.stderr, PAPER["critical_activity"],
                                ACTIVITY_TOLERANCE)),
     Claim("tails", "critical run: return tails fat, index about 3 (2 to 4)", "2 to 4",
