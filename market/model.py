@@ -489,6 +489,8 @@ class FarmerModel(mesa.Model):
             reason = self._compiled_unsupported()
             if reason is not None:
                 raise ValueError(f"engine: 'compiled' cannot run this model: {reason}")
+        #: The engine the last run() used ("agents" or "compiled"), "auto" resolved.
+        self.last_engine = engine
         self.datacollector.reserve(steps)
         if self._active_sets is not None:
             self._active_sets.reserve(steps, expected_active)
