@@ -1,0 +1,256 @@
+"""The dashboard's logic without a browser: settings, the market, the table, the words."""
+
+import ast
+import math
+import pathlib
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dashboard.logic import (
+    MAX_STEPS, TABLE_COLUMNS, WINDOW, Criticality, DashboardMarket, Session, Settings,
+    build_market, check_engine, check_steps_per_frame, criticality, criticality_word,
+    holdings_histogram, trader_table, window,
+)
+from market import FarmerModel
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SMALL = Settings(value_investors=30, trend_followers=20, capital=0.05, activity=0.2,
+                 lag_min=1, lag_max=5, seed=3)
+
+
+def test_settings_build_the_model_the_controls_describe():
+    session = Session(SMALL, steps_per_frame=7, engine="agents")
+    market = DashboardMarket(session)
+    same = FarmerModel(**SMALL.model_kwargs())
+    assert market.population == same.population
+    assert market.settings is SMALL and market.steps == 0
+    market.step()
+    same.run(7, engine="agents", progress=False)
+    assert market.steps == 7
+    np.testing.assert_array_equal(market.results().to_numpy(), same.results().to_numpy())
+
+
+def test_both_engines_give_the_same_market_frame_by_frame():
+    a = DashboardMarket(Session(SMALL, 50, "agents"))
+    b = DashboardMarket(Session(SMALL, 50, "compiled"))
+    for _ in range(3):
+        a.step()
+        b.step()
+    pd.testing.assert_frame_equal(a.results(), b.results())
+
+
+@pytest.mark.parametrize("change, message", [
+    (dict(value_investors=-3), "value_investors:"),
+    (dict(activity=1.5), "activity:"),
+    (dict(lag_min=10, lag_max=5), "lag:"),
+    (dict(liquidity=0.0), "liquidity"),
+    (dict(value_noise=-1.0), "value_noise"),
+])
+def test_bad_settings_give_the_models_message_and_keep_the_last_good(change, message):
+    session = Session(SMALL)
+    market, error = build_market(session, SMALL.replace(**change))
+    assert market is None
+    assert error.startswith(message)
+    assert session.settings is SMALL  # Reset would build the last good market
+    with pytest.raises(ValueError) as exc:
+        FarmerModel(**SMALL.replace(**change).model_kwargs())
+    assert str(exc.value) == error
+
+
+def test_good_settings_become_the_sessions():
+    session = Session(SMALL)
+    new = SMALL.replace(value_investors=5)
+    market, error = build_market(session, new)
+    assert error is None and session.settings is new
+    assert market.population.n_value == 5
+    assert DashboardMarket(session).settings is new  # what Mesa's Reset builds
+
+
+def test_run_settings_are_checked():
+    assert check_steps_per_frame(1000) == 1000
+    assert check_engine("compiled") == "compiled"
+    for bad in (0, -1, 1.5, True, 10**7):
+        with pytest.raises(ValueError, match="steps_per_frame"):
+            check_steps_per_frame(bad)
+    with pytest.raises(ValueError, match="engine"):
+        check_engine("fast")
+    with pytest.raises(ValueError, match="settings: unknown"):
+        SMALL.replace(kapital=1.0)
+
+
+def test_a_diverging_market_stops_with_its_message_and_step_never_raises():
+    # Ten always-active value investors of capital 1: r_{n+1} = -10 (r_n - eta_n) explodes.
+    boom = Settings(value_investors=10, trend_followers=0, capital=1.0, activity=1.0, seed=0)
+    market = DashboardMarket(Session(boom, steps_per_frame=5000, engine="compiled"))
+    market.step()
+    assert market.error is not None and "diverged" in market.error
+    assert market.running  # Mesa's buttons stay usable
+    steps = market.steps
+    market.step()
+    assert market.steps == steps
+
+
+def test_the_market_stops_at_the_step_limit(monkeypatch):
+    import dashboard.logic as logic
+
+    monkeypatch.setattr(logic, "MAX_STEPS", 120)
+    market = DashboardMarket(Session(SMALL, steps_per_frame=100, engine="agents"))
+    market.step()
+    market.step()
+    assert market.steps == 120 and market.error is None
+    market.step()
+    assert market.steps == 120 and "120 steps" in market.error
+    assert MAX_STEPS >= 10**6
+
+
+def test_the_selected_trader_is_recorded_after_each_frame():
+    session = Session(SMALL, steps_per_frame=10, engine="agents")
+    market = DashboardMarket(session)
+    session.selected = 35  # a trend follower (rows 30..49)
+    market.record_selected()
+    for _ in range(4):
+        market.step()
+    hist = list(market.history)
+    assert [h["step"] for h in hist] == [0, 10, 20, 30, 40]
+    last = hist[-1]
+    agent = market.trader_book.agents[35]
+    assert last["kind"] == "trend" and last["lag"] == agent.lag
+    assert last["holdings"] == agent.holdings and last["cash"] == agent.cash
+    assert last["activations"] == agent.activations and last["last_order"] == agent.last_order
+    assert hist[0]["holdings"] == 0.0
+    session.selected = 2
+    market.record_selected()
+    assert [h["row"] for h in market.history] == [2]
+    session.selected = 10**6  # no such trader: nothing recorded
+    market.record_selected()
+    assert len(market.history) == 0
+
+
+def test_the_window_holds_the_last_steps_only():
+    market = DashboardMarket(Session(SMALL, steps_per_frame=WINDOW + 500, engine="compiled"))
+    w = window(market)
+    assert w["step"].size == 0
+    market.step()
+    w = window(market)
+    assert w["step"][0] == 501 and w["step"][-1] == WINDOW + 500
+    assert all(w[k].size == WINDOW for k in ("price", "value", "ret", "active_trend"))
+    np.testing.assert_array_equal(w["price"], market.results()["price"].to_numpy()[-WINDOW:])
+
+
+def test_holdings_histogram_counts_every_trader_once_per_kind():
+    market = DashboardMarket(Session(SMALL, steps_per_frame=200, engine="agents"))
+    market.step()
+    hist = holdings_histogram(market, bins=10)
+    assert hist["edges"].size == 11
+    assert hist["value"].sum() == 30 and hist["trend"].sum() == 20
+
+
+def _frame():
+    market = DashboardMarket(Session(SMALL, steps_per_frame=300, engine="agents"))
+    market.step()
+    return market.trader_frame()
+
+
+def test_the_trader_table_filters_sorts_and_limits():
+    frame = _frame()
+    table, matched = trader_table(frame, limit=5)
+    assert list(table.columns) == list(TABLE_COLUMNS)
+    assert matched == 50 and table["row"].tolist() == [0, 1, 2, 3, 4]
+    table, matched = trader_table(frame, kind="trend", sort_by="holdings", descending=True,
+                                  limit=100)
+    assert matched == 20 and set(table["kind"]) == {"trend"}
+    assert table["holdings"].is_monotonic_decreasing
+    assert table["holdings"].iloc[0] == frame.loc[frame["kind"] == "trend", "holdings"].max()
+    table, matched = trader_table(frame, column="lag", low=2, high=3, limit=100)
+    assert matched == int(((frame["lag"] >= 2) & (frame["lag"] <= 3)).sum())
+    assert table["lag"].between(2, 3).all()
+    table, matched = trader_table(frame, column="activations", low=None, high=0, limit=100)
+    assert (table["activations"] == 0).all()
+    row = int(table["row"].iloc[0]) if len(table) else 0
+    assert frame.loc[row, "holdings"] == table["holdings"].iloc[0] if len(table) else True
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(sort_by="wealth"), "sort_by"),
+    (dict(limit=-1), "limit"),
+    (dict(column="lag", low=5, high=1), "empty"),
+    (dict(column="kind", low=0), "column"),
+])
+def test_the_trader_table_refuses_bad_requests(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        trader_table(_frame(), **kwargs)
+
+
+@pytest.mark.parametrize("exponent, stderr, word", [
+    (-0.01, 0.001, "subcritical"),
+    (0.01, 0.001, "supercritical"),
+    (0.0015, 0.001, "critical"),
+    (-0.0019, 0.001, "critical"),
+    (-0.002, 0.001, "subcritical"),   # |lambda| = 2 stderr is no longer "critical"
+    (-math.inf, 0.0, "subcritical"),
+    (math.inf, 0.0, "supercritical"),
+    (math.nan, 0.001, "undetermined"),
+])
+def test_criticality_word(exponent, stderr, word):
+    assert criticality_word(exponent, stderr) == word
+
+
+def test_criticality_of_the_paper_population_is_near_the_critical_capital():
+    # The paper's critical population (capital 0.08) and a clearly supercritical capital.
+    paper = Settings()
+    res = criticality(paper, steps=100_000, critical_steps=20_000)
+    assert isinstance(res, Criticality) and res.message == ""
+    assert res.word in ("subcritical", "critical")
+    assert 0.06 < res.critical_capital < 0.11
+    assert criticality(paper, steps=100_000, critical_steps=20_000) is res  # cached
+    hot = criticality(paper.replace(capital=0.2), steps=20_000, critical_steps=20_000)
+    assert hot.word == "supercritical" and hot.exponent > 0
+    assert "lambda_1 =" in res.summary() and "c* =" in res.summary()
+
+
+def test_criticality_says_why_it_cannot_be_computed():
+    res = criticality(SMALL.replace(value_investors=0, trend_followers=0), steps=1000,
+                      critical_steps=1000)
+    assert math.isnan(res.exponent) and res.word == "undetermined" and res.message
+    assert "not computed" in res.summary()
+
+
+def test_nothing_imports_the_dashboard_and_it_imports_no_private_name():
+    # The command line's ``dashboard`` job is the one place that starts it (lazily, inside
+    # the job, so that no other job loads solara).
+    allowed = {ROOT / "scenarios" / "cli.py"}
+    for pkg in ("agents", "market", "analysis", "scenarios"):
+        for path in sorted(set((ROOT / pkg).rglob("*.py")) - allowed):
+            tree = ast.parse(path.read_text())
+            for node in ast.walk(tree):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                         else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+                assert not any(n.split(".")[0] == "dashboard" for n in names), path
+    for path in sorted((ROOT / "dashboard").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 0:
+                private = [n.name for n in node.names if n.name.startswith("_")]
+                assert not private and not any(
+                    p.startswith("_") and not p.startswith("__")
+                    for p in (node.module or "").split(".")), path
+
+
+def test_a_shown_market_waits_for_the_page_and_an_unshown_one_never_does(monkeypatch):
+    import time
+
+    import dashboard.logic as logic
+
+    monkeypatch.setattr(logic, "FRAME_WAIT", 0.3)
+    market = DashboardMarket(Session(SMALL, steps_per_frame=1, engine="agents"))
+    t0 = time.perf_counter()
+    for _ in range(5):
+        market.step()
+    assert time.perf_counter() - t0 < 0.3  # no page: no wait
+    market.shown()  # a page showed the frame
+    t0 = time.perf_counter()
+    market.step()  # the previous frame was shown: no wait
+    market.step()  # this one was not: waits FRAME_WAIT, then goes on
+    assert 0.3 <= time.perf_counter() - t0 < 3
+    assert market.steps == 7
