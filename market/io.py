@@ -23,7 +23,7 @@ import numpy as np
 from analysis.common import jsonable
 
 __all__ = ["atomic_write", "write_text", "write_json", "write_frame", "versions",
-           "return_statistics"]
+           "return_statistics", "streaming_return_statistics"]
 
 
 @contextlib.contextmanager
@@ -97,4 +97,61 @@ def return_statistics(r) -> dict:
             a = np.abs(r) - np.abs(r).mean()
             va = np.mean(a * a)
             out["abs_acf_lag1"] = float(np.mean(a[1:] * a[:-1]) / va) if va > 0 else None
+    return out
+
+
+def streaming_return_statistics(chunks) -> dict:
+    """:func:`return_statistics` of a series read in pieces, in two passes of bounded memory.
+
+    Parameters
+    ----------
+    chunks : callable
+        ``chunks()`` returns a fresh iterable of numpy arrays, the series in order (called
+        twice). The results equal those of :func:`return_statistics` of the whole series up
+        to rounding (sums are accumulated chunk by chunk).
+    """
+    n, total, total_abs = 0, 0.0, 0.0
+    lo, hi = math.inf, -math.inf
+    for piece in chunks():
+        r = np.asarray(piece, dtype=np.float64)
+        r = r[np.isfinite(r)]
+        if r.size:
+            n += int(r.size)
+            total += float(r.sum())
+            total_abs += float(np.abs(r).sum())
+            lo, hi = min(lo, float(r.min())), max(hi, float(r.max()))
+    if n == 0:
+        return {"n": 0}
+    mean, mean_abs = total / n, total_abs / n
+    s2 = s3 = s4 = lag = a2 = alag = 0.0
+    prev_d = prev_a = None
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for piece in chunks():
+            r = np.asarray(piece, dtype=np.float64)
+            r = r[np.isfinite(r)]
+            if not r.size:
+                continue
+            d = r - mean
+            a = np.abs(r) - mean_abs
+            d2 = d * d
+            s2 += float(d2.sum())
+            s3 += float((d2 * d).sum())
+            s4 += float((d2 * d2).sum())
+            a2 += float((a * a).sum())
+            lag += float((d[1:] * d[:-1]).sum())
+            alag += float((a[1:] * a[:-1]).sum())
+            if prev_d is not None:  # the pair across the boundary of two pieces
+                lag += prev_d * float(d[0])
+                alag += prev_a * float(a[0])
+            prev_d, prev_a = float(d[-1]), float(a[-1])
+        # numpy scalars: an overflow gives inf, as in return_statistics, not an exception.
+        s2, s3, s4, lag, a2, alag = map(np.float64, (s2, s3, s4, lag, a2, alag))
+        var = s2 / n
+        out = {"n": n, "mean": mean, "std": float(np.sqrt(var)), "min": lo, "max": hi}
+        if n > 2 and var > 0:
+            out["skewness"] = float((s3 / n) / var**1.5)
+            out["excess_kurtosis"] = float((s4 / n) / var**2 - 3.0)
+            out["acf_lag1"] = float((lag / (n - 1)) / var)
+            va = a2 / n
+            out["abs_acf_lag1"] = float((alag / (n - 1)) / va) if va > 0 else None
     return out

@@ -506,7 +506,8 @@ class FarmerModel(mesa.Model):
                 bar.close()
 
     def _check_memory(self, steps: int, expected_active: float) -> None:
-        per_step = SERIES_BYTES_PER_STEP
+        # A streamed series (market.store) keeps a bounded window in memory: 0 bytes a step.
+        per_step = getattr(self.datacollector, "bytes_per_step", SERIES_BYTES_PER_STEP)
         if self._active_sets is not None:
             per_step += 8 * (1.5 * expected_active + 1)
         need = (len(self.datacollector) + steps) * per_step
@@ -620,6 +621,19 @@ class FarmerModel(mesa.Model):
             self.active_value = int(self.datacollector.array("active_value")[n - 1])
             self.active_trend = int(self.datacollector.array("active_trend")[n - 1])
         self.steps = n
+
+    @classmethod
+    def resume(cls, folder):
+        """Continue a checkpointed run: a :class:`market.checkpoint.Run` of ``folder``.
+
+        ``FarmerModel.resume(folder).model`` is the model, its generator, traders and series
+        store as they were at the last checkpoint; ``.advance(steps)`` goes on, ``.finish()``
+        finalises the store. Raises ``ValueError`` (naming the file) for a missing, corrupted
+        or foreign checkpoint or a store that does not match it.
+        """
+        from .checkpoint import Run
+
+        return Run.open(folder)
 
     # ------------------------------------------------------------------ output
     def results(self) -> pd.DataFrame:

@@ -27,6 +27,9 @@ FLAGS = {
     "engine": "--engine", "repeats": "--repeats", "n": "--n", "p": "--p", "alpha": "--alpha",
     "k_max": "--n", "lyapunov_steps": "--steps", "workers": "--workers",
     "scheduler": "--scheduler", "points": "--points", "spec": "spec",
+    "format": "--format", "chunk_steps": "--chunk-steps",
+    "checkpoint_every": "--checkpoint-every", "checkpoint_seconds": "--checkpoint-seconds",
+    "resume": "--resume",
 }
 
 JOBS = {
@@ -139,10 +142,27 @@ def _print_json(data) -> None:
 
 
 def cmd_simulate(args) -> int:
-    from .simulate import check_memory, check_output_folder, simulate
+    from .simulate import (
+        RunInterrupted,
+        check_memory,
+        check_output_folder,
+        resume,
+        simulate,
+    )
 
+    if args.resume is not None:
+        try:
+            _, summary = resume(args.resume, steps=args.steps,
+                                progress=False if args.quiet else None)
+        except RunInterrupted as exc:
+            print(f"{args.prog}: {exc}; resume with: {args.prog} simulate --resume "
+                  f"{args.resume}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        return _simulate_report(args, summary)
+    steps = args.steps if args.steps is not None else 100_000
     out = args.out if args.out is not None else "results/simulate"
-    check_memory(args.steps)
+    stream = True if args.checkpoint_every or args.checkpoint_seconds else None
+    check_memory(steps, stream=stream)
     check_output_folder(out)
     params = {
         "value_investors": args.value_investors,
@@ -154,8 +174,20 @@ def cmd_simulate(args) -> int:
         "value_noise": args.value_noise,
         "price_noise": args.price_noise,
     }
-    _, summary = simulate(params, args.steps, seed=args.seed, out=out, engine=args.engine,
-                          progress=False if args.quiet else None)
+    try:
+        _, summary = simulate(params, steps, seed=args.seed, out=out, engine=args.engine,
+                              progress=False if args.quiet else None, format=args.format,
+                              chunk_steps=args.chunk_steps,
+                              checkpoint_every=args.checkpoint_every,
+                              checkpoint_seconds=args.checkpoint_seconds)
+    except RunInterrupted as exc:
+        print(f"{args.prog}: {exc}; resume with: {args.prog} simulate --resume {out}",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return _simulate_report(args, summary)
+
+
+def _simulate_report(args, summary) -> int:
     if args.json:
         _print_json(summary)
     else:
@@ -313,11 +345,23 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
     sim.add_argument("--liquidity", type=_typed(_number, "liquidity"), default=1.0)
     sim.add_argument("--value-noise", type=_typed(_number, "value noise"), default=0.1)
     sim.add_argument("--price-noise", type=_typed(_number, "price noise"), default=0.0)
-    sim.add_argument("--steps", type=_typed(int, "steps"), default=100_000)
+    sim.add_argument("--steps", type=_typed(int, "steps"), default=None,
+                     help="steps to run (default 100000; with --resume: the run's own total)")
     sim.add_argument("--seed", type=_typed(int, "seed"), default=None,
                      help="generator seed (default: fresh, recorded in summary.json)")
     sim.add_argument("--engine", choices=("auto", "agents", "compiled"), default="auto")
     sim.add_argument("--out", default=None, help="output folder (default results/simulate)")
+    sim.add_argument("--format", choices=("parquet", "csv"), default="parquet",
+                     help="series file: series.parquet (a folder of parts) or series.csv")
+    sim.add_argument("--chunk-steps", type=_typed(int, "chunk steps"), default=1_000_000,
+                     help="steps written at a time when streaming (runs of 2000000 steps "
+                     "or more, or with checkpoints, stream)")
+    sim.add_argument("--checkpoint-every", type=_typed(int, "checkpoint interval"),
+                     default=None, help="checkpoint every N steps (streams the run)")
+    sim.add_argument("--checkpoint-seconds", type=_typed(_number, "checkpoint interval"),
+                     default=None, help="checkpoint every T seconds (streaming default 60)")
+    sim.add_argument("--resume", default=None, metavar="DIR",
+                     help="continue the killed or interrupted run saved in DIR")
     sim.add_argument("--json", action="store_true", help="print summary.json to stdout")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=cmd_simulate)

@@ -1,24 +1,42 @@
 """One run of the model from keyword parameters, written to a folder: the ``simulate`` job.
 
 :func:`simulate` builds a :class:`~market.FarmerModel`, runs it, and (given ``out``) writes
-``series.csv`` (the frame of :meth:`FarmerModel.results`) and ``summary.json`` (every
-parameter, the seed, package versions, steps run, wall time and statistics of the returns). A
-divergence is not an error here: the run stops, what was simulated is written, and the summary
-says where and why (``summary["diverged"]``).
+the series (``series.parquet``, a folder of Parquet parts, or ``series.csv``; see
+:mod:`market.store`) and ``summary.json`` (every parameter, the seed, package versions, steps
+run, wall time and statistics of the returns). A divergence is not an error here: the run
+stops, what was simulated is written, and the summary says where and why
+(``summary["diverged"]``).
+
+Runs of at least :data:`STREAM_MIN_STEPS` steps (or with checkpoints asked for) stream: the
+series goes to disk chunk by chunk with bounded memory, and a checkpoint is saved every
+``checkpoint_every`` steps and/or ``checkpoint_seconds`` seconds, on SIGINT and at the end
+(:mod:`market.checkpoint`). :func:`resume` continues such a run after a kill, to the bit.
+Every file appears under its final name only when complete.
 """
 
 from __future__ import annotations
 
 import inspect
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
 
-from market.io import return_statistics, versions, write_frame, write_json
+from analysis.common import jsonable
+from market.checkpoint import CHECKPOINT_NAME, Run, RunInterrupted, run_digest
+from market.io import (
+    return_statistics,
+    streaming_return_statistics,
+    versions,
+    write_frame,
+    write_json,
+)
 from market.model import FarmerModel, MarketDivergence
+from market.store import DEFAULT_CHUNK_STEPS, FORMATS, STORED_COLUMNS, ParquetStore
 
-__all__ = ["simulate", "MODEL_KEYWORDS", "check_memory", "check_output_folder"]
+__all__ = ["simulate", "resume", "MODEL_KEYWORDS", "check_memory", "check_output_folder",
+           "STREAM_MIN_STEPS", "RunInterrupted"]
 
 #: The keywords of FarmerModel that a simulation takes, with their defaults (read off the
 #: signature, so that the two never disagree; rng and the run options are simulate's own).
@@ -28,9 +46,21 @@ MODEL_KEYWORDS = {
     if name not in ("rng", "divergence_threshold", "record_active", "agent_reporters")
 }
 
+#: From this many steps on, ``simulate(..., out=...)`` streams its series (``stream=None``):
+#: 2 * 10^6 steps are about 150 MB in memory.
+STREAM_MIN_STEPS = 2_000_000
+
+#: Default seconds between two checkpoints of a streamed run.
+CHECKPOINT_SECONDS = 60.0
+
+#: Bytes of disk a step of the series takes, about, by format (checked before a streamed run).
+DISK_BYTES_PER_STEP = {"parquet": 42, "csv": 140}
+
 
 def simulate(params: dict, steps: int, seed: int | None = None, out=None, engine: str = "auto",
-             progress: bool | None = None):
+             progress: bool | None = None, *, format: str = "parquet", stream: bool | None = None,
+             chunk_steps: int = DEFAULT_CHUNK_STEPS, checkpoint_every: int | None = None,
+             checkpoint_seconds: float | None = None):
     """Run one model and summarise it; return ``(model, summary)``.
 
     Parameters
@@ -42,22 +72,63 @@ def simulate(params: dict, steps: int, seed: int | None = None, out=None, engine
     seed : int, optional
         The generator's seed; ``None`` draws one and records it.
     out : path, optional
-        Folder to write ``series.csv`` and ``summary.json`` into (created if needed).
+        Folder to write the series and ``summary.json`` into (created if needed).
+    engine : {"auto", "agents", "compiled"}
+    progress : bool, optional
+    format : {"parquet", "csv"}
+        The series file: ``series.parquet`` (a folder of parts) or ``series.csv``.
+    stream : bool, optional
+        Stream the series to ``out`` with bounded memory and checkpoints (needs ``out``).
+        ``None``: stream from :data:`STREAM_MIN_STEPS` steps on, or when checkpoints are
+        asked for.
+    chunk_steps : int
+        Steps written at a time when streaming.
+    checkpoint_every : int, optional
+        Checkpoint every this many steps (streaming).
+    checkpoint_seconds : float, optional
+        Checkpoint every this many seconds (streaming; default :data:`CHECKPOINT_SECONDS`
+        unless ``checkpoint_every`` is given).
+
+    Raises
+    ------
+    RunInterrupted
+        On SIGINT during a streamed run, after a checkpoint (resume with :func:`resume`).
     """
     unknown = sorted(set(params) - set(MODEL_KEYWORDS))
     if unknown:
         raise ValueError(f"params: unknown model keywords {unknown}; known: {list(MODEL_KEYWORDS)}")
-    check_memory(steps)
+    if format not in FORMATS:
+        raise ValueError(f"format: expected one of {FORMATS}, got {format!r}")
+    if stream is None:
+        stream = out is not None and (steps >= STREAM_MIN_STEPS or checkpoint_every is not None
+                                      or checkpoint_seconds is not None)
+    if stream and out is None:
+        raise ValueError("out: a streamed run needs an output folder")
+    check_memory(steps, stream=stream)
     if out is not None:
         check_output_folder(out)
+        if stream:
+            check_disk(out, steps, format)
     kwargs = {**MODEL_KEYWORDS, **params}
     start = time.perf_counter()
     model = FarmerModel(**kwargs, rng=seed)
+    if stream:
+        if checkpoint_seconds is None and checkpoint_every is None:
+            checkpoint_seconds = CHECKPOINT_SECONDS
+        extra = {"parameters": jsonable(kwargs), "steps_requested": steps,
+                 "engine_requested": engine}
+        _remove_stale_series(Path(out))
+        run = Run.create(model, out, format=format, chunk_steps=chunk_steps,
+                         checkpoint_every=checkpoint_every,
+                         checkpoint_seconds=checkpoint_seconds, target_steps=steps,
+                         engine=engine, extra=extra)
+        return _run_streamed(run, steps, progress, start, resumed_from=None)
+    digest = run_digest(model)
     diverged = None
     try:
         model.run(steps, progress=progress, engine=engine)
     except MarketDivergence as exc:
-        diverged = {"step": exc.step, "quantity": exc.quantity, "message": str(exc)}
+        diverged = _divergence(exc)
     simulated = time.perf_counter() - start
     frame = model.results()
     summary = {
@@ -74,17 +145,127 @@ def simulate(params: dict, steps: int, seed: int | None = None, out=None, engine
             "value": float(frame["active_value"].mean()) if len(frame) else 0.0,
             "trend": float(frame["active_trend"].mean()) if len(frame) else 0.0,
         },
+        "streamed": False,
+        "format": format,
         "versions": versions(),
     }
     if out is not None:
         out = Path(out)
-        write_frame(out / "series.csv", frame)
+        _remove_stale_series(out)
+        series = _write_in_memory(out, frame, format, digest, chunk_steps)
         summary["write_seconds"] = time.perf_counter() - start - simulated
     summary["wall_seconds"] = time.perf_counter() - start
     if out is not None:
         write_json(out / "summary.json", summary)
-        summary["files"] = [str(out / "series.csv"), str(out / "summary.json")]
+        summary["files"] = [str(series), str(out / "summary.json")]
     return model, summary
+
+
+def resume(out, steps: int | None = None, progress: bool | None = None):
+    """Continue the streamed run saved in ``out``; return ``(model, summary)`` as simulate.
+
+    Parameters
+    ----------
+    out : path
+        The run's folder (its ``checkpoint.ckpt`` and series store).
+    steps : int, optional
+        The total steps the run should reach (default: those it was started with); more than
+        a finished run has extends it.
+
+    Raises
+    ------
+    ValueError
+        For a missing, corrupted or foreign checkpoint, or a store that does not match it.
+    """
+    start = time.perf_counter()
+    run = Run.open(out)
+    target = run.options["target_steps"] if steps is None else steps
+    if isinstance(target, bool) or not isinstance(target, int) or target < 0:
+        raise ValueError(f"steps: expected an integer >= 0, got {target!r}")
+    done = run.model.steps
+    if target < done:
+        raise ValueError(f"steps: the run in {out} is at step {done:,}, past {target:,}")
+    if target > done:
+        run.reopen()
+        check_disk(out, target - done, run.options["format"])
+    run.options["target_steps"] = target
+    return _run_streamed(run, target - done, progress, start, resumed_from=done)
+
+
+def _run_streamed(run: Run, steps: int, progress, start: float, resumed_from):
+    model = run.model
+    diverged = None
+    try:
+        if model.diverged is None:
+            run.advance(steps, progress=progress)
+        else:
+            diverged = _divergence(model.diverged)
+    except MarketDivergence as exc:
+        diverged = _divergence(exc)
+    except BaseException:
+        run.close()
+        raise
+    simulated = time.perf_counter() - start
+    series = run.finish()
+    frame = run.results()
+    extra = run.options["extra"]
+    summary = {
+        "parameters": extra.get("parameters"),
+        "seed": model.seed,
+        "steps_requested": run.options["target_steps"],
+        "steps_run": model.steps,
+        "engine_requested": extra.get("engine_requested"),
+        "engine": run.engine_used or run.options["engine"],
+        "simulate_seconds": simulated,
+        "diverged": diverged,
+        "streamed": True,
+        "format": run.options["format"],
+        "resumed_from_step": resumed_from,
+        "returns": streaming_return_statistics(
+            lambda: (c["ret"].to_numpy() for c in frame.chunks(["ret"]))),
+        "mean_active": _mean_active(frame),
+        "versions": versions(),
+    }
+    out = run.folder
+    summary["write_seconds"] = time.perf_counter() - start - simulated
+    summary["wall_seconds"] = time.perf_counter() - start
+    write_json(out / "summary.json", summary)
+    summary["files"] = [str(series), str(out / CHECKPOINT_NAME), str(out / "summary.json")]
+    return model, summary
+
+
+def _mean_active(frame) -> dict:
+    n, value, trend = 0, 0, 0
+    for chunk in frame.chunks(["active_value", "active_trend"]):
+        n += len(chunk)
+        value += int(chunk["active_value"].sum())
+        trend += int(chunk["active_trend"].sum())
+    return {"value": value / n if n else 0.0, "trend": trend / n if n else 0.0}
+
+
+def _divergence(exc: MarketDivergence) -> dict:
+    return {"step": exc.step, "quantity": exc.quantity, "message": str(exc)}
+
+
+def _write_in_memory(out: Path, frame, format: str, digest: str, chunk_steps: int) -> Path:
+    """Write an in-memory run's frame, atomically, in the layout a streamed run has."""
+    if format == "csv":
+        return write_frame(out / "series.csv", frame)
+    store = ParquetStore.create(out, digest)
+    n = len(frame)
+    columns = {name: frame[name].to_numpy() for name in STORED_COLUMNS}
+    for lo in range(0, n, chunk_steps):
+        store.write({k: v[lo : lo + chunk_steps] for k, v in columns.items()}, lo + 1)
+    return store.finish()
+
+
+def _remove_stale_series(out: Path) -> None:
+    """A new run in ``out`` replaces what an earlier run there left (series, checkpoint)."""
+    stale = [out / CHECKPOINT_NAME, out / "series.csv", out / "summary.json"]
+    for path in stale:
+        if path.is_file():
+            path.unlink()
+    # series.parquet itself is replaced atomically when the new one is finished.
 
 
 #: Bytes a step of the series costs at its peak (9 columns of 8 bytes, kept and then copied
@@ -100,10 +281,18 @@ def physical_memory() -> int | None:
         return None
 
 
-def check_memory(steps: int, fraction: float = 0.5) -> None:
-    """Refuse, before any work, a run whose series would not fit in ``fraction`` of memory."""
+def check_memory(steps: int, fraction: float = 0.5, stream: bool | None = None) -> None:
+    """Refuse, before any work, a run whose series would not fit in ``fraction`` of memory.
+
+    A streamed run (``stream=True``, or ``None`` and at least :data:`STREAM_MIN_STEPS`
+    steps) needs bounded memory and passes whatever its length.
+    """
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
         raise ValueError(f"steps: expected an integer >= 0, got {steps!r}")
+    if stream is None:
+        stream = steps >= STREAM_MIN_STEPS
+    if stream:
+        return
     total = physical_memory()
     need = steps * BYTES_PER_STEP
     if total is not None and need > fraction * total:
@@ -111,6 +300,18 @@ def check_memory(steps: int, fraction: float = 0.5) -> None:
             f"steps: {steps:,} steps need about {need / 2**30:,.1f} GiB of memory for the "
             f"series, more than half of this machine's {total / 2**30:.1f} GiB; run at most "
             f"{int(fraction * total // BYTES_PER_STEP):,} steps")
+
+
+def check_disk(out, steps: int, format: str = "parquet") -> None:
+    """Refuse, before any work, a streamed run whose series would not fit on ``out``'s disk."""
+    need = steps * DISK_BYTES_PER_STEP[format]
+    try:
+        free = shutil.disk_usage(out).free
+    except OSError:
+        return
+    if need > free:
+        raise ValueError(f"steps: {steps:,} steps need about {need / 2**30:,.1f} GiB of disk "
+                         f"for the {format} series, {free / 2**30:,.1f} GiB are free in {out}")
 
 
 def check_output_folder(out) -> Path:
