@@ -152,17 +152,18 @@ def CriticalityView(model: DashboardMarket):
             if math.isnan(res.exponent):
                 solara.Warning(f"lambda_1 not computed: {res.message}")
             else:
-                solara.Markdown(
-                    f"**{res.word}**: largest Lyapunov exponent "
-                    f"lambda_1 = {res.exponent:.4g} +/- {res.stderr:.2g} "
-                    f"({res.steps} steps; critical when |lambda_1| < 2 stderr)")
+                solara.v.Html(tag="div", class_="criticality-word", children=[
+                    solara.v.Html(tag="b", children=[res.word]),
+                    f": largest Lyapunov exponent lambda_1 = {res.exponent:.4g} "
+                    f"+/- {res.stderr:.2g} ({res.steps} steps; critical when "
+                    f"|lambda_1| < 2 stderr)"])
             if math.isnan(res.critical_capital):
                 solara.Text(f"Critical capital: not found. {res.message}")
             else:
-                solara.Markdown(
+                solara.Text(
                     f"Critical capital for these counts, activity, lags and liquidity: "
                     f"c* = {res.critical_capital:.4g} +/- {res.critical_capital_stderr:.2g} "
-                    f"(capital now: {settings.capital:g})")
+                    f"(capital now: {settings.capital:g})", classes=["critical-capital"])
         elif task.error:
             solara.Error(f"lambda_1 failed: {task.exception}")
         else:
@@ -255,9 +256,12 @@ def SelectedTrader(model: DashboardMarket, selected: solara.Reactive):
             solara.Error(f"trader row: expected 0 .. {model.trader_book.n - 1}, got {row}")
             return
         state = trader_state(model, row)
-        solara.Markdown("\n".join(
-            ["| | |", "|---|---|"] + [f"| {k} | {_cell(v)} |" for k, v in state.items()]),
-            style={"font-size": "0.85em"})
+        solara.v.SimpleTable(dense=True, class_="selected-state", children=[
+            solara.v.Html(tag="tbody", children=[
+                solara.v.Html(tag="tr", children=[
+                    solara.v.Html(tag="th", children=[key]),
+                    solara.v.Html(tag="td", children=[_cell(value)])])
+                for key, value in state.items()])])
         history = list(model.history)
         if len(history) > 1:
             _plot(history_spec(history))

@@ -38,6 +38,16 @@ def _bind(host: str, port: int | None) -> socket.socket:
     return sock
 
 
+def _warm_up() -> None:
+    from market import FarmerModel
+
+    try:
+        FarmerModel(1, 1, activity=0.5, lag=(1, 2), rng=0).run(2, engine="compiled",
+                                                               progress=False)
+    except Exception:  # noqa: BLE001 - a failed warm-up only means a slower first Step
+        pass
+
+
 def serve(host: str = "127.0.0.1", port: int | None = None, open_browser: bool = False,
           log_level: str = "warning") -> int:
     """Start the dashboard's server and block until it stops (Ctrl-C).
@@ -96,6 +106,9 @@ def serve(host: str = "127.0.0.1", port: int | None = None, open_browser: bool =
     config = uvicorn.Config("solara.server.starlette:app", log_level=log_level,
                             ws_max_size=2**26)
     server = uvicorn.Server(config)
+    # Compile (or load from numba's cache) the market's kernels now rather than at the first
+    # press of Step: a stale cache costs seconds.
+    threading.Thread(target=_warm_up, daemon=True).start()
     print(f"dashboard: {url}", flush=True)
     if open_browser:
         def open_when_up():

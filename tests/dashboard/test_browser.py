@@ -64,7 +64,7 @@ def test_step_and_play_advance_the_counter_and_the_plots(page, tmp_path):
     button(page, "Step").click()
     wait_steps(page, lambda n: n == 100)  # one frame: 100 steps per frame by default
     page.get_by_text("Window: steps 1-100", exact=False).wait_for()
-    assert series_image(page) != before
+    eventually(lambda: series_image(page) != before)  # Vega redraws after the text changes
     button(page, "Step").click()
     wait_steps(page, lambda n: n == 200)
 
@@ -82,7 +82,8 @@ def test_step_and_play_advance_the_counter_and_the_plots(page, tmp_path):
     assert stopped % 100 == 0
     first, last = map(int, re.search(r"steps (\d+)-(\d+)", window_text(page)).groups())
     assert last == stopped and last - first + 1 == 2000  # the plots keep the last 2000 steps
-    assert series_image(page) != playing or stopped == n
+    if stopped > n:
+        eventually(lambda: series_image(page) != playing)
 
     shot = tmp_path / "dashboard.png"
     page.screenshot(path=str(shot), full_page=True)

@@ -1,0 +1,92 @@
+"""The page rendered as Jupyter renders it (widgets in this process, no server, no browser)."""
+
+import time
+
+import pytest
+
+solara = pytest.importorskip("solara", reason="the viz extra is not installed")
+v = pytest.importorskip("ipyvuetify")
+
+
+@pytest.fixture
+def rc():
+    """The page inside Solara's Jupyter layout, rendered to widgets."""
+    import reacton.core
+
+    from dashboard.app import Page
+
+    element = reacton.core._wrap(Page(), reacton.core.jupyter_decorator_components)
+    _, context = solara.render(element, handle_error=False)
+    try:
+        yield context
+    finally:
+        context.close()
+
+
+def texts(rc) -> str:
+    """Every text of the rendered page, joined (a coarse but honest view of what it shows)."""
+    out = []
+
+    def walk(widget):
+        for child in getattr(widget, "children", None) or []:
+            if isinstance(child, str):
+                out.append(child)
+            else:
+                walk(child)
+        for name in ("label", "v_model"):
+            value = getattr(widget, name, None)
+            if isinstance(value, str) and value != "!!disabled!!":  # ipyvue's "no v_model"
+                out.append(value)
+
+    walk(rc.container)
+    return "\n".join(out)
+
+
+def eventually(check, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while not check():
+        assert time.monotonic() < deadline, f"still false after {timeout} s"
+        time.sleep(0.05)
+
+
+def type_into(rc, label, value):
+    field = rc.find(v.TextField, label=label).widget
+    field.v_model = str(value)
+    field.fire_event("keyup.enter", None)
+
+
+def test_the_page_steps_rebuilds_and_refuses_bad_values(rc):
+    rc.find(children=["Step: 0"]).assert_single()
+    rc.find(v.Btn, children=["Step"]).widget.click()
+    rc.find(children=["Step: 100"]).assert_single()
+    assert "Window: steps 1-100" in texts(rc)
+
+    type_into(rc, "Activity p", 1.5)
+    eventually(lambda: "activity: expected an activity probability in [0, 1]" in texts(rc))
+    assert "last good one" in texts(rc)
+    rc.find(children=["Step: 100"]).assert_single()  # the same market
+    rc.find(v.Btn, children=["Step"]).widget.click()
+    rc.find(children=["Step: 200"]).assert_single()
+
+    type_into(rc, "Activity p", 0.02)
+    type_into(rc, "Value investors", 100)
+    eventually(lambda: "5100 traders match; the first 25 are shown." in texts(rc))
+    rc.find(children=["Step: 0"]).assert_single()  # a new market
+    assert "Not applied" not in texts(rc)
+
+
+def test_selecting_a_trader_in_the_table_shows_it(rc):
+    rc.find(v.Btn, children=["Step"]).widget.click()
+    rc.find(v.Btn, children=["#4"]).widget.click()
+    eventually(lambda: str(rc.find(v.TextField, label="Trader row").widget.v_model) == "4")
+    shown = texts(rc)
+    assert "row\n4\n" in shown and "kind\nvalue\n" in shown and "last_order" in shown
+    rc.find(v.Btn, children=["Step"]).widget.click()
+    eventually(lambda: "History: 2 frames recorded since it was selected." in texts(rc))
+
+
+def test_the_criticality_card_spells_the_sign_out(rc):
+    eventually(lambda: "largest Lyapunov exponent" in texts(rc), timeout=60)
+    shown = texts(rc)
+    assert any(word in shown for word in ("subcritical", "critical", "supercritical"))
+    assert "c* =" in shown
