@@ -90,3 +90,22 @@ def test_the_criticality_card_spells_the_sign_out(rc):
     shown = texts(rc)
     assert any(word in shown for word in ("subcritical", "critical", "supercritical"))
     assert "c* =" in shown
+
+
+def test_serve_refuses_a_bad_or_busy_port_with_one_line():
+    import pathlib
+    import socket
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        port = busy.getsockname()[1]
+        for bad in ("-1", str(port)):
+            done = subprocess.run([sys.executable, "-m", "dashboard", "--port", bad], cwd=root,
+                                  capture_output=True, text=True, timeout=120)
+            assert done.returncode == 2, done.stderr
+            assert done.stderr.startswith("python -m dashboard: error: port:"), done.stderr
+            assert done.stdout == ""
