@@ -45,6 +45,7 @@ import json
 import os
 import signal
 import struct
+import sys
 import threading
 import time
 from importlib import metadata
@@ -500,6 +501,8 @@ class Run:
         previous = None
         if threading.current_thread() is threading.main_thread():
             previous = signal.signal(signal.SIGINT, lambda signum, frame: flag.append(signum))
+        if progress is None:  # as FarmerModel.run: a bar for long runs on a terminal
+            progress = steps >= 10**6 and sys.stderr.isatty()
         bar = progress_bar(steps, bool(progress), desc=f"FarmerModel [{engine}]")
         segment = 1000 if engine == "compiled" else 20
         try:

@@ -171,8 +171,24 @@ class SeriesCollector(mesa.DataCollector):
             self._agent_records[model.steps] = self._record_agents(model)
 
     def get_model_vars_dataframe(self) -> pd.DataFrame:
-        """The recorded series, indexed by step (1..n), one column per model variable."""
+        """The recorded series, indexed by step (1..n), one column per model variable.
+
+        No copy is made: the columns are views of the collector's arrays, so that a run of
+        10^7 steps does not hold its series twice. Editing the frame still leaves the model
+        alone: pandas copies a column on its first write (copy-on-write), because the frame
+        keeps a second reference to each view; and the views are read-only, so that nothing
+        can write through them into the arrays the engines read past returns from. Later
+        steps do not change the frame (they write past its rows, or into new arrays).
+        """
         n = self._n
-        frame = pd.DataFrame({name: arr[:n].copy() for name, arr in self._arrays.items()})
+        columns = {}
+        for name, arr in self._arrays.items():
+            view = arr[:n]
+            view.flags.writeable = False  # the view only: the engines still write the array
+            columns[name] = pd.Series(view, copy=False)
+        frame = pd.DataFrame(columns, copy=False)
         frame.index = pd.RangeIndex(1, n + 1, name="step")
+        # The Series stay alive with the frame: to pandas the frame's columns then have
+        # another reference, so a write copies the column instead of touching the array.
+        object.__setattr__(frame, "_series_views", columns)
         return frame

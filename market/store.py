@@ -44,6 +44,7 @@ import os
 import queue
 import shutil
 import threading
+import time
 import zlib
 from pathlib import Path
 
@@ -216,6 +217,10 @@ class ParquetStore(_Store):
 
         store = cls(folder, run_digest)
         store.finished = bool(position.get("finished"))
+        if not store.path.exists() and (store.partial_path if store.finished
+                                        else store.final_path).is_dir():
+            # Stopped between finishing the store and saving the checkpoint that says so.
+            store.finished = not store.finished
         where = store.path
         if not where.is_dir():
             raise ValueError(f"{source}: the checkpoint's series store {where} is missing")
@@ -339,6 +344,9 @@ class CsvStore(_Store):
     def restore(cls, folder, run_digest: str, position: dict, source: str) -> CsvStore:
         store = cls(folder, run_digest)
         store.finished = bool(position.get("finished"))
+        if not store.path.exists() and (store.partial_path if store.finished
+                                        else store.final_path).is_file():
+            store.finished = not store.finished  # stopped between finish and checkpoint
         path = store.path
         if not path.is_file():
             raise ValueError(f"{source}: the checkpoint's series file {path} is missing")
@@ -457,6 +465,12 @@ class StreamingCollector(SeriesCollector):
         self._error: BaseException | None = None
         self._pending: tuple[int, int] | None = None  # rows being written by the thread
         self._thread: threading.Thread | None = None
+        #: Seconds the simulating thread spent waiting for the writer (the cost of writing
+        #: on the run's critical path; the writing itself runs beside the simulation).
+        self.wait_seconds = 0.0
+        #: Seconds the writer thread spent writing, wall and CPU (its own thread's time).
+        self.write_seconds = 0.0
+        self.write_cpu_seconds = 0.0
 
     # -------------------------------------------------------------- rows in memory
     @property
@@ -546,7 +560,10 @@ class StreamingCollector(SeriesCollector):
             columns, first = item
             try:
                 if self._error is None:
+                    t0, c0 = time.perf_counter(), time.thread_time()
                     self.store.write(columns, first)
+                    self.write_seconds += time.perf_counter() - t0
+                    self.write_cpu_seconds += time.thread_time() - c0
             except BaseException as exc:  # handed to the main thread at the next sync
                 self._error = exc
             finally:
@@ -580,7 +597,9 @@ class StreamingCollector(SeriesCollector):
     def _settle(self) -> None:
         """Wait for the chunk in flight; then give back the pages no one needs any more."""
         if self._pending is not None:
+            t0 = time.perf_counter()
             self._queue.join()
+            self.wait_seconds += time.perf_counter() - t0
             self._pending = None
             self._raise_error()
         keep_from = max(0, min(self._written, self._n - self.history))

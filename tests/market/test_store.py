@@ -148,3 +148,20 @@ def test_streaming_statistics_match_return_statistics():
     assert whole.keys() == pieces.keys()
     for key, value in whole.items():
         assert pieces[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def test_in_memory_results_are_views_copied_on_write():
+    model = critical()
+    model.run(5_000, progress=False)
+    frame = model.results()
+    ret = model.datacollector.array("ret")
+    assert np.shares_memory(frame["ret"].to_numpy(), ret)
+    first = float(ret[0])
+    edited = model.results()
+    edited.loc[1, "ret"] = 99.0  # copy on write: the model's series is untouched
+    edited["price"] *= 2
+    assert ret[0] == first and model.results()["ret"].iat[0] == first
+    before = frame.copy()
+    model.run(3_000, progress=False)  # later steps leave the frame as it was
+    assert_frames_identical(frame, before)
+    assert len(model.results()) == 8_000

@@ -1,0 +1,155 @@
+"""Series store benchmark: a streamed run against the same run kept in memory.
+
+Each configuration runs in a fresh child process (``python -c``), so that its peak memory is
+its own: the peak resident set size is read from outside, from the ``rusage`` that
+``os.wait4`` returns for the child (``ru_maxrss``). The market is the paper's critical
+population (``scenarios.critical.CRITICAL``, 10^4 traders, lags 1..100) on the compiled
+engine, after a warm-up of 2000 steps (numba cache load). Configurations:
+
+- ``memory``: ``model.run(steps)``, the series kept in memory, nothing written;
+- ``stream``: :class:`market.checkpoint.Run` streaming Parquet parts of 10^6 steps, with a
+  checkpoint every 60 s and at the end, ``finish()`` included in the wall time.
+
+Reported: wall seconds, microseconds a step, peak RSS, and for ``stream`` the cost of
+writing, ``(stream wall / steps) / (memory wall / steps) - 1``, compared per step with the
+in-memory run of ``memory_steps`` (at most 10^7 steps, so that it fits in memory).
+
+The targets of the store issue: the peak RSS of a streamed run of 10^8 steps at most 1 GB; its
+wall time at most 1.3 times that of the in-memory run, scaled per step; writing at most 10%
+of simulating.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+__all__ = ["run", "print_table"]
+
+_CHILD = r"""
+import json, sys, time
+from scenarios.critical import CRITICAL
+from market import FarmerModel
+mode, steps, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+params = {k: v for k, v in CRITICAL.items() if k != "lag"}
+params["lag"] = (1, 100)
+FarmerModel(**params, rng=0).run(2000, progress=False, engine="compiled")
+model = FarmerModel(**params, rng=1)
+start, cpu = time.perf_counter(), time.thread_time()
+if mode == "memory":
+    model.run(steps, progress=False, engine="compiled")
+    waited = written = written_cpu = 0.0
+else:
+    from market.checkpoint import Run
+    run = Run.create(model, out, chunk_steps=1_000_000, checkpoint_seconds=60.0,
+                     engine="compiled")
+    run.advance(steps)
+    run.finish()
+    waited, written = run.collector.wait_seconds, run.collector.write_seconds
+    written_cpu = run.collector.write_cpu_seconds
+wall, cpu = time.perf_counter() - start, time.thread_time() - cpu
+hwm = 0
+for line in open("/proc/self/status"):
+    if line.startswith("VmHWM:"):
+        hwm = int(line.split()[1]) * 1024
+print(json.dumps({"wall_s": wall, "steps": model.steps, "hwm_bytes": hwm,
+                  "wait_s": waited, "writer_s": written, "writer_cpu_s": written_cpu,
+                  "main_cpu_s": cpu}))
+"""
+
+
+def _child(mode: str, steps: int) -> dict:
+    root = Path(__file__).resolve().parents[2]
+    with tempfile.TemporaryDirectory(dir=os.environ.get("BENCH_TMP")) as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _CHILD, mode, str(steps), out], cwd=root,
+            stdout=subprocess.PIPE, env={**os.environ, "PYTHONPATH": str(root)})
+        stdout = proc.stdout.read()
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        proc.stdout.close()
+        if proc.returncode != 0:
+            raise RuntimeError(f"bench child {mode} {steps} failed ({proc.returncode})")
+        disk = sum(p.stat().st_size for p in Path(out).rglob("*") if p.is_file())
+    row = json.loads(stdout)
+    # ru_maxrss is in kilobytes on Linux (bytes on macOS).
+    scale = 1 if sys.platform == "darwin" else 1024
+    row.update(mode=mode, peak_rss_bytes=usage.ru_maxrss * scale,
+               us_per_step=row["wall_s"] / steps * 1e6, disk_bytes=disk)
+    return row
+
+
+def run(quick: bool = False, echo: bool = True, repeats: int = 2,
+        stream_steps: int | None = None, memory_steps: int | None = None) -> dict:
+    """Time an in-memory run and a streamed run; measure their peak RSS.
+
+    Parameters
+    ----------
+    quick : bool
+        10^6 steps each (a smoke check) instead of 10^7.
+    repeats : int
+        Runs of each configuration, alternated; the fastest of each is reported (the
+        machine's other load only ever slows a run down).
+    stream_steps, memory_steps : int, optional
+        Override the sizes (e.g. ``stream_steps=10**8`` for the issue's target run).
+    """
+    default = 1_000_000 if quick else 10_000_000
+    memory_steps = memory_steps or min(default, 10_000_000)
+    stream_steps = stream_steps or default
+    runs = {"memory": [], "stream": []}
+    for _ in range(max(1, repeats)):
+        runs["memory"].append(_child("memory", memory_steps))
+        runs["stream"].append(_child("stream", stream_steps))
+    memory, stream = (min(rows, key=lambda r: r["wall_s"]) for rows in runs.values())
+    for rows, best in ((runs["memory"], memory), (runs["stream"], stream)):
+        best["peak_rss_bytes"] = max(r["peak_rss_bytes"] for r in rows)
+    ratio = stream["us_per_step"] / memory["us_per_step"]
+    result = {
+        "rows": [memory, stream],
+        "time_ratio": ratio,
+        "write_cost": ratio - 1.0,
+        "wait_share": stream["wait_s"] / stream["wall_s"],
+        "write_cpu_share": _write_cpu_share(memory, stream),
+        "disk_bytes_per_step": stream["disk_bytes"] / stream_steps,
+        "targets": {"peak_rss_bytes_at_1e8": 2**30, "time_ratio": 1.3, "write_cost": 0.10},
+    }
+    if echo:
+        print_table(result)
+    return result
+
+
+def _write_cpu_share(memory: dict, stream: dict) -> float:
+    """CPU seconds spent writing over CPU seconds spent simulating, for the streamed run.
+
+    Writing: the writer thread's CPU time, plus whatever CPU the main thread spent beyond
+    the in-memory run's per step (handing chunks over, checkpoints). Unlike wall time, this
+    does not depend on the load other processes put on the machine.
+    """
+    simulate = memory["main_cpu_s"] / memory["steps"] * stream["steps"]
+    extra = max(0.0, stream["main_cpu_s"] - simulate)
+    return (stream["writer_cpu_s"] + extra) / simulate
+
+
+def print_table(result: dict) -> None:
+    print(f"\n{'store':>8}{'steps':>13}{'wall s':>9}{'us/step':>9}{'peak RSS':>11}"
+          f"{'disk':>10}")
+    for r in result["rows"]:
+        print(f"{r['mode']:>8}{r['steps']:>13,}{r['wall_s']:>9.2f}{r['us_per_step']:>9.3f}"
+              f"{r['peak_rss_bytes'] / 2**20:>8.0f} MB{r['disk_bytes'] / 2**20:>7.0f} MB")
+    t = result["targets"]
+    print(f"streamed against in memory, per step: {result['time_ratio']:.3f}x (target "
+          f"<= {t['time_ratio']}x); writing costs {result['write_cost']:+.1%} of simulating "
+          f"(target <= {t['write_cost']:.0%}); {result['disk_bytes_per_step']:.1f} bytes a "
+          f"step on disk")
+    print(f"the simulation waited for the writer {result['wait_share']:.1%} of the wall time; "
+          f"writing used {result['write_cpu_share']:.1%} of the CPU time of simulating "
+          f"(writer thread {result['rows'][1]['writer_cpu_s']:.1f} s CPU, "
+          f"{result['rows'][1]['writer_s']:.1f} s wall)")
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(), indent=2))
