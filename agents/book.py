@@ -15,7 +15,27 @@ the rows of one step are read in increasing address order. Integers (lag, strate
 activations, last active step) are stored as float64, exact below 2**53.
 
 Columns that the step does not read (activity, whether the row is retired, unique id, whether
-the trader counts as a value investor) are kept in separate arrays.
+the trader counts as a value investor) are kept in separate arrays, and so are the P&L columns
+(below): the cost, written at each fill, in a dense array of its own (eight traders a cache
+line, an eighth of the rows' memory, so it mostly stays in cache; measured, this costs the
+constant-capital step less than widening the rows to two cache lines), and the P&L at the last
+capital sweep, touched by sweeps only.
+Profit and loss
+---------------
+P&L is counted in log-return units, which stay finite over long runs (cash, in price-level
+units, overflows once the log price passes about 709). Over the step ``n -> n+1`` trader ``i``
+earns ``pnl_{i,n+1} = h_{i,n} r_{n+1}``, where ``h_{i,n}`` is its holdings *before* the step's
+fill (after the fill of step ``n``): an order placed at time ``n`` is filled at ``p_{n+1}``
+and so earns nothing from ``r_{n+1}``. Summed by parts, the cumulative P&L is
+
+    PnL_{i,n} = sum_{k<n} h_{i,k} r_{k+1} = h_{i,n} p_n - cost_i,
+    cost_i = sum over fills of omega p_{fill},
+
+so the book keeps only ``cost`` (:attr:`TraderBook.cost`: ``cost += omega * p_{n+1}`` at
+each fill, next to ``cash -= omega * exp(p_{n+1})``) and the P&L of every trader is read in
+O(1) at any time, with no per-step work for inactive traders. The market maker holds the other
+side. :attr:`TraderBook.swept` holds the P&L at the last sweep of a capital rule
+(``market.capital``).
 
 Strategies
 ----------
@@ -75,6 +95,11 @@ class TraderBook:
         Row -> the trader agent, or None once it has been removed.
     uid : ndarray of int64
         Every row's Mesa ``unique_id`` (whole storage, as ``rec``).
+    cost_store : ndarray, shape (capacity, 1)
+        Every row's cost in log-price units (whole storage; 2-D so that the compiled engine
+        can prefetch a row of it, as of ``rec``); :attr:`cost` is the view of the rows in use.
+    swept_store : ndarray, shape (capacity,)
+        Every row's P&L at the last capital sweep (whole storage; :attr:`swept`).
     version : int
         Incremented whenever the set of traders that can be drawn changes (a join, a removal,
         an activity change): a sampler built at another version is stale.
@@ -91,6 +116,8 @@ class TraderBook:
         self._alive = np.zeros(capacity, dtype=bool)
         self._is_value = np.zeros(capacity, dtype=bool)
         self.uid = np.zeros(capacity, dtype=np.int64)
+        self.cost_store = np.zeros((capacity, 1), dtype=np.float64)
+        self.swept_store = np.zeros(capacity, dtype=np.float64)
         self.n = 0
         self.agents: list = []
         self.strategies: list[type] = []
@@ -128,9 +155,31 @@ class TraderBook:
         return self._alive[: self.n]
 
     @property
+    def alive_store(self) -> np.ndarray:
+        """Whether each row's trader is in the market, over the whole storage (for kernels)."""
+        return self._alive
+
+    @property
     def is_value(self) -> np.ndarray:
         """Whether each row's trader counts as a value investor (``kind == "value"``)."""
         return self._is_value[: self.n]
+
+    @property
+    def cost(self) -> np.ndarray:
+        """Every row's ``cost = sum omega p_fill`` in log-price units (a view; module docstring)."""
+        return self.cost_store[: self.n, 0]
+
+    @property
+    def swept(self) -> np.ndarray:
+        """Every row's P&L at the last capital sweep (a view; ``market.capital``)."""
+        return self.swept_store[: self.n]
+
+    def pnl(self, log_price: float, rows=None) -> np.ndarray:
+        """Cumulative P&L ``h p - cost`` of ``rows`` (default: every row) at log price ``p``."""
+        if rows is None:
+            rows = slice(0, self.n)
+        with np.errstate(all="ignore"):  # a diverged price makes them inf or nan, silently
+            return self.rec[rows, HOLDINGS] * log_price - self.cost_store[rows, 0]
 
     def column(self, name: str) -> np.ndarray:
         """One column of :data:`FIELDS` over the rows in use (a view)."""
@@ -182,11 +231,14 @@ class TraderBook:
         rec[: self.n] = self.rec[: self.n]
         self.rec = rec
         self.cells = memoryview(rec)
-        for name in ("_activity", "_alive", "_is_value", "uid"):
+        for name in ("_activity", "_alive", "_is_value", "uid", "swept_store"):
             old = getattr(self, name)
             new = np.zeros(cap, dtype=old.dtype)
             new[: self.n] = old[: self.n]
             setattr(self, name, new)
+        cost = np.zeros((cap, 1), dtype=np.float64)
+        cost[: self.n] = self.cost_store[: self.n]
+        self.cost_store = cost
 
     def add_rows(self, cls: type, capital, activity, lag, unique_ids) -> int:
         """Append rows for ``len(unique_ids)`` traders of class ``cls``; return the first row.
@@ -202,6 +254,8 @@ class TraderBook:
         rec[lo:hi, LAG] = lag
         rec[lo:hi, STRATEGY] = sid
         rec[lo:hi, HOLDINGS:] = 0.0
+        self.cost_store[lo:hi] = 0.0
+        self.swept_store[lo:hi] = 0.0
         self._activity[lo:hi] = activity
         self._alive[lo:hi] = True
         self._is_value[lo:hi] = bool(self.strategy_is_value[sid])
@@ -240,17 +294,24 @@ class TraderBook:
             return sum(1 for i in rows.tolist() if flags[i])
         return int(np.count_nonzero(self._is_value[rows]))
 
-    def fill_rows(self, rows: np.ndarray, orders, level: float, step: int) -> None:
+    def fill_rows(self, rows: np.ndarray, orders, level: float, step: int,
+                  log_price: float | None = None) -> None:
         """Book the orders of ``rows`` (distinct) filled at the price level ``level``.
 
         The same operations, in the same rounding, as :meth:`agents.Trader.fill` and the
-        compiled engine: ``holdings += omega``, ``cash -= omega * level``.
+        compiled engine: ``holdings += omega``, ``cash -= omega * level``,
+        ``cost += omega * log_price``. ``log_price`` defaults to ``log(level)``; the engines
+        pass ``p_{n+1}`` itself (``log(exp(p))`` is not always ``p`` to the bit).
         """
+        if log_price is None:
+            log_price = float(np.log(level))
+        cost = self.cost_store
         if len(rows) <= 48:  # one element at a time is cheaper than numpy's fancy indexing
             cells = self.cells
             for i, omega in zip(rows.tolist(), orders.tolist()):
                 cells[i, HOLDINGS] = cells[i, HOLDINGS] + omega
                 cells[i, CASH] = cells[i, CASH] - omega * level
+                cost[i, 0] += omega * log_price
                 cells[i, LAST_ORDER] = omega
                 cells[i, ACTIVATIONS] = cells[i, ACTIVATIONS] + 1.0
                 cells[i, LAST_ACTIVE_STEP] = step
@@ -259,6 +320,7 @@ class TraderBook:
         rec[rows, HOLDINGS] += orders
         with np.errstate(all="ignore"):  # an overflowed price makes cash inf or nan, silently
             rec[rows, CASH] -= orders * level
+            cost[rows, 0] += orders * log_price
         rec[rows, LAST_ORDER] = orders
         rec[rows, ACTIVATIONS] += 1.0
         rec[rows, LAST_ACTIVE_STEP] = step

@@ -175,6 +175,12 @@ class Trader(mesa.Agent):
         Cash, in units of the initial price ``P_0 = 1``: each filled order ``omega`` costs
         ``omega * exp(p_{n+1})``. Infinite once the log price passes about 709 (overflow of
         ``exp``); it is bookkeeping and does not feed back into the dynamics.
+    cost : float
+        The position's cost in log-price units: the sum over fills of ``omega * p_{n+1}``.
+    pnl : float
+        Cumulative profit and loss in log-return units, ``holdings * p_n - cost``: the sum
+        over the steps so far of the holdings before each step's fill times that step's
+        return (``agents.book``, "Profit and loss"). Read-only.
     activations : int
         Number of steps at which the trader was active.
     last_order : float
@@ -320,6 +326,20 @@ class Trader(mesa.Agent):
         self._book.rec[self._row, CASH] = _check_real("cash", value, finite=False)
 
     @property
+    def cost(self) -> float:
+        return self._book.cost_store.item(self._row, 0)
+
+    @cost.setter
+    def cost(self, value):
+        self._book.cost_store[self._row, 0] = _check_real("cost", value, finite=False)
+
+    @property
+    def pnl(self) -> float:
+        """Cumulative P&L ``holdings * p_n - cost`` at the model's current log price."""
+        price = getattr(self.model, "price", 0.0)
+        return self._book.rec.item(self._row, HOLDINGS) * price - self.cost
+
+    @property
     def last_order(self) -> float:
         return self._book.rec.item(self._row, LAST_ORDER)
 
@@ -359,15 +379,19 @@ class Trader(mesa.Agent):
         """Return the order for the step ``n -> n+1`` given the state at time ``n`` (pure)."""
         raise NotImplementedError
 
-    def fill(self, order: float, price: float, step: int) -> None:
+    def fill(self, order: float, price: float, step: int, log_price: float | None = None) -> None:
         """Book ``order`` filled at the (level) price ``price`` at step ``step``.
 
-        The same operations as :meth:`agents.book.TraderBook.fill_rows`, which the engines use.
+        The same operations as :meth:`agents.book.TraderBook.fill_rows`, which the engines use;
+        ``log_price`` (default ``log(price)``) is the log price the cost is booked at.
         """
         rec = self._book.rec
         row = self._row
+        if log_price is None:
+            log_price = float(np.log(price))
         rec[row, HOLDINGS] += order
         rec[row, CASH] -= order * price
+        self._book.cost_store[row, 0] += order * log_price
         rec[row, LAST_ORDER] = order
         rec[row, ACTIVATIONS] += 1.0
         rec[row, LAST_ACTIVE_STEP] = step

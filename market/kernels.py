@@ -102,15 +102,29 @@ def prefetch_row(typingctx, arr, row):
     draws the active set, so that the traders' rows arrive while the generator is working.
     """
     sig = types.void(arr, row)
+    return sig, _prefetch_codegen(None)
 
+
+@intrinsic
+def prefetch_cell(typingctx, arr, row, col):
+    """:func:`prefetch_row` for the cache line holding ``arr[row, col]``."""
+    sig = types.void(arr, row, col)
+    return sig, _prefetch_codegen(2)
+
+
+def _prefetch_codegen(col_arg):
     def codegen(context, builder, signature, args):
         aryty = signature.args[0]
         ary = context.make_array(aryty)(context, builder, args[0])
-        zero = context.get_constant(types.intp, 0)
+        if col_arg is None:
+            col = context.get_constant(types.intp, 0)
+        else:
+            col = context.cast(builder, args[col_arg], signature.args[col_arg], types.intp)
+        row = context.cast(builder, args[1], signature.args[1], types.intp)
         ptr = cgutils.get_item_pointer2(
             context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
             strides=cgutils.unpack_tuple(builder, ary.strides), layout=aryty.layout,
-            inds=[args[1], zero], wraparound=False,
+            inds=[row, col], wraparound=False,
         )
         bytes_ptr = builder.bitcast(ptr, ir.IntType(8).as_pointer())
         opaque = getattr(bytes_ptr.type, "is_opaque", False)
@@ -121,7 +135,7 @@ def prefetch_row(typingctx, arr, row):
         builder.call(fn, [bytes_ptr, i32(1), i32(3), i32(1)])  # write, keep, data cache
         return context.get_dummy_value()
 
-    return sig, codegen
+    return codegen
 
 
 # Columns of the trader book's rows (agents.book.FIELDS), restated for the kernel.
@@ -138,6 +152,8 @@ def run_market(
     price_s, value_s, ret_s, mis_s, net_s, eta_s, xi_s, nvi_s, ntf_s,
     record, rec_ptr, rec_idx,
     active, orders,
+    cost, maker, rule, rate, every, cap, alive, swept, n_rows,
+    cap_counters, cap_step, cap_total, cap_solvent,
 ):
     """Compiled twin of ``FarmerModel._step`` repeated up to ``steps`` times.
 
@@ -156,6 +172,14 @@ def run_market(
     kernel returns, so that the caller can commit from them whatever interrupts it. Series row
     ``n`` (0-based; row n is step n + 1) is written for each step done. Returns the status;
     on a divergence the offending step is done and recorded, then the run stops.
+
+    Profit and loss and capital (``market.capital``): each fill also books
+    ``cost += omega * p_{n+1}`` (the book's cost column) and the market maker's
+    ``maker[0] -= net * p_{n+1}``. With ``rule == 1`` (reinvestment), after every step whose
+    number is a multiple of ``every`` the capitals are updated and recorded by
+    :func:`sweep_capital` (arguments ``rate`` .. ``cap_solvent``, see there); the caller has
+    reserved a recorder row for each such step. ``rule == 0`` (constant capital) does none of
+    that, and the arithmetic of the market is the same in both.
     """
     price = state[0]
     value = state[1]
@@ -211,6 +235,7 @@ def run_market(
                 else:
                     i = members[pos]
                 prefetch_row(rec, i)
+                prefetch_row(cost, i)
                 active[k] = i
                 k += 1
         # a_r r_n + a_eta eta_n is the same for every trader of a strategy: computed once.
@@ -249,7 +274,10 @@ def run_market(
         value = value + eta
         level = math.exp(price)
         for j in range(k):
-            rec[active[j], _CASH] -= orders[j] * level
+            i = active[j]
+            rec[i, _CASH] -= orders[j] * level
+            cost[i, 0] += orders[j] * price
+        maker[0] -= net * price
         price_s[n] = price
         value_s[n] = value
         ret_s[n] = r
@@ -264,6 +292,9 @@ def run_market(
                 rec_idx[rec_used + j] = active[j]
             rec_used += k
             rec_ptr[n + 1] = rec_used
+        if rule == 1 and step % every == 0:
+            sweep_capital(rec, cost, alive, swept, n_rows, price, rate, cap, step,
+                          cap_counters, cap_step, cap_total, cap_solvent)
         done += 1
         if not (math.isfinite(r) and abs(r) <= threshold):
             status = DIVERGED_RET
@@ -284,11 +315,60 @@ def run_market(
 
 
 @nb.njit(cache=True)
-def fill_book(rec, rows, orders, is_value, level, step):
+def sweep_capital(rec, cost, alive, swept, n_rows, price, rate, cap, step, cap_counters,
+                  cap_step, cap_total, cap_solvent):
+    """Reinvest every live trader's P&L since the last sweep into its capital, and record.
+
+    The rule of :class:`market.capital.Reinvest`, shared by both engines (the agent engine
+    calls this function itself, so the two agree to the bit by construction). For each live
+    row ``i`` in increasing order, with ``P`` its cumulative P&L ``h_i p - cost_i`` now and
+    ``S = swept[i]`` its P&L at the previous sweep: ``d = P - S``, ``swept[i] = P``,
+    and if ``c_i > 0``:
+    ``c_i <- min(c_i + rate * d, cap)``, floored at 0. Zero capital is absorbing (a ruined
+    trader orders 0 from then on; a non-finite capital counts as ruined too), and each trader
+    that reaches it adds 1 to ``cap_counters[1]``.
+
+    Row ``cap_counters[0]`` of the recorder gets the step, and per strategy id the total
+    capital of the live traders (``cap_total``) and how many have capital > 0
+    (``cap_solvent``); then ``cap_counters[0]`` is incremented.
+    """
+    row = cap_counters[0]
+    n_strategies = cap_total.shape[1]
+    for t in range(n_strategies):
+        cap_total[row, t] = 0.0
+        cap_solvent[row, t] = 0
+    ruined = 0
+    for i in range(n_rows):
+        if not alive[i]:
+            continue
+        pnl = rec[i, _HOLDINGS] * price - cost[i, 0]
+        d = pnl - swept[i]
+        swept[i] = pnl
+        c = rec[i, _CAPITAL]
+        if c > 0.0:
+            c = c + rate * d
+            if not c > 0.0:  # also catches nan
+                c = 0.0
+                ruined += 1
+            elif c > cap:
+                c = cap
+            rec[i, _CAPITAL] = c
+        sid = int(rec[i, _STRATEGY])
+        cap_total[row, sid] += c
+        if c > 0.0:
+            cap_solvent[row, sid] += 1
+    cap_step[row] = step
+    cap_counters[0] = row + 1
+    cap_counters[1] += ruined
+
+
+@nb.njit(cache=True)
+def fill_book(rec, rows, orders, is_value, level, step, cost, price):
     """Book one step's fills on the trader book's rows; return how many were value investors.
 
     The agent engine's bookkeeping (its orders come from each trader's Python ``order_rule``):
-    the operations of ``agents.book.TraderBook.fill_rows``, in the same rounding.
+    the operations of ``agents.book.TraderBook.fill_rows``, in the same rounding, with the
+    cost booked at the log price ``price`` (as the compiled engine does).
     """
     n_vi = 0
     for j in range(rows.size):
@@ -296,6 +376,7 @@ def fill_book(rec, rows, orders, is_value, level, step):
         omega = orders[j]
         rec[i, _HOLDINGS] += omega
         rec[i, _CASH] -= omega * level
+        cost[i, 0] += omega * price
         rec[i, _LAST_ORDER] = omega
         rec[i, _ACTIVATIONS] += 1.0
         rec[i, _LAST_STEP] = step
