@@ -69,6 +69,7 @@ from agents import (
 from agents.market_maker import check_noise
 
 from . import kernels
+from .capital import CapitalLedger, check_capital_rule
 from .collector import ActiveSets, SeriesCollector
 from .population import Population, as_generator, build_population
 from .sampler import ActivationSampler
@@ -171,6 +172,9 @@ class FarmerModel(mesa.Model):
         See :class:`MarketDivergence`.
     record_active : bool
         Keep every step's active set (see :meth:`active_sets`); memory O(steps * N * p).
+    capital_rule : market.capital.ConstantCapital or market.capital.Reinvest, optional
+        How capital follows profit and loss (:mod:`market.capital`); default (None) constant
+        capital, the paper's model. Both engines run it, to the bit.
 
     Attributes
     ----------
@@ -214,12 +218,14 @@ class FarmerModel(mesa.Model):
         rng=None,
         divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD,
         record_active: bool = False,
+        capital_rule=None,
     ):
         if rng is None:
             rng = int(np.random.SeedSequence().entropy)
         self.seed = int(rng) if isinstance(rng, numbers.Integral) else None
         gen = as_generator(rng)
         sigma_eta = check_noise("value_noise", value_noise)
+        capital_rule = check_capital_rule(capital_rule)
         if not (
             isinstance(divergence_threshold, numbers.Real)
             and not isinstance(divergence_threshold, bool)
@@ -260,6 +266,7 @@ class FarmerModel(mesa.Model):
         self.diverged: MarketDivergence | None = None
         self.datacollector = SeriesCollector()
         self._active_sets = ActiveSets() if record_active else None
+        self.capital_ledger = CapitalLedger(capital_rule)
         self._sampling_plan()  # built now, so that run() starts in O(1)
 
     def collect_agents(self, agent_reporters: dict) -> None:
@@ -421,9 +428,10 @@ class FarmerModel(mesa.Model):
         step = n + 1
         active_value = (
             kernels.fill_book(book.rec, rows, np.array(orders, dtype=np.float64),
-                              book.is_value, level, step)
+                              book.is_value, level, step, book.cost_store, price)
             if k else 0
         )
+        self.capital_ledger.after_step(book, step, net, price)
         self.price, self.ret, self.eta, self.xi = price, r, eta, mm.last_noise
         self.net_order = net
         self.active_value, self.active_trend = active_value, k - active_value
@@ -560,6 +568,7 @@ class FarmerModel(mesa.Model):
             "price", "value", "ret", "mispricing", "net_order", "eta", "xi",
             "active_value", "active_trend"))
         no_ptr, no_idx = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        ledger = self.capital_ledger
         # The first chunk is sized from a guess of the cost of a step; later ones from the
         # measured cost of the previous chunk.
         chunk = max(1, int(CHUNK_SECONDS / (2e-7 + 3e-8 * expected)))
@@ -570,6 +579,7 @@ class FarmerModel(mesa.Model):
                 todo = min(chunk, end - self.steps)
                 if rec is not None:
                     rec.reserve(todo, expected, slack=sampler.members.size)
+                ledger.reserve(book, todo)
                 t0 = time.perf_counter()
                 status = kernels.run_market(
                     self.rng,
@@ -582,6 +592,7 @@ class FarmerModel(mesa.Model):
                     rec.ptr if rec is not None else no_ptr,
                     rec.indices if rec is not None else no_idx,
                     active, orders,
+                    *ledger.kernel_args(book),
                 )
                 elapsed = time.perf_counter() - t0
                 before = self.steps
@@ -597,6 +608,7 @@ class FarmerModel(mesa.Model):
                     chunk = max(1, min(4 * todo, int(todo * CHUNK_SECONDS / elapsed)))
         finally:
             self._commit(state, counters)
+            ledger.commit(book)
         if status in (kernels.DIVERGED_RET, kernels.DIVERGED_PRICE):
             quantity = "ret" if status == kernels.DIVERGED_RET else "price"
             self._check_divergence(self.steps, self.ret, self.price)
@@ -645,6 +657,19 @@ class FarmerModel(mesa.Model):
         """
         return self.datacollector.get_model_vars_dataframe()
 
+    @property
+    def maker_pnl(self) -> float:
+        """The market maker's cumulative P&L in log-return units (:mod:`market.capital`)."""
+        return self.capital_ledger.maker_pnl(self.market_maker.inventory, self.price)
+
+    def capital_frame(self) -> pd.DataFrame:
+        """Capital by kind at each reinvestment sweep (:mod:`market.capital`, "Recorder").
+
+        Indexed by step; columns ``capital_<kind>`` and ``traders_<kind>`` (traders with
+        capital > 0) per kind. Empty under constant capital.
+        """
+        return self.capital_ledger.frame(self.trader_book.kinds())
+
     def active_sets(self) -> ActiveSets:
         """Every step's active trader rows (needs ``record_active=True``)."""
         if self._active_sets is None:
@@ -673,6 +698,7 @@ class FarmerModel(mesa.Model):
             "lag": rec[:, 1].astype(np.int64),
             "holdings": rec[:, 3],
             "cash": rec[:, 4],
+            "pnl": book.pnl(self.price, rows),
             "activations": rec[:, 6].astype(np.int64),
             "active": active,
             "order": np.where(active, rec[:, 5], 0.0),
