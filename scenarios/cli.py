@@ -26,7 +26,7 @@ FLAGS = {
     "liquidity": "--liquidity", "value_noise": "--value-noise", "price_noise": "--price-noise",
     "engine": "--engine", "repeats": "--repeats", "n": "--n", "p": "--p", "alpha": "--alpha",
     "k_max": "--n", "lyapunov_steps": "--steps", "workers": "--workers",
-    "scheduler": "--scheduler", "points": "--points", "spec": "spec",
+    "scheduler": "--scheduler", "points": "--points", "spec": "spec", "port": "--port",
     "format": "--format", "chunk_steps": "--chunk-steps",
     "checkpoint_every": "--checkpoint-every", "checkpoint_seconds": "--checkpoint-seconds",
     "resume": "--resume",
@@ -43,6 +43,7 @@ JOBS = {
     "sweep": "a grid of parameters x seeds from a TOML file, on Dask, resumable (Parquet)",
     "phase": "phase diagram over capital and activity: lambda_1, tail index, critical line",
     "bench": "benchmarks: plain Mesa model vs agent engine vs compiled engine, and the analysis",
+    "dashboard": "the market in a browser: a Mesa SolaraViz page on 127.0.0.1 (viz extra)",
 }
 
 
@@ -275,6 +276,17 @@ def cmd_phase(args) -> int:
     return 0
 
 
+def cmd_dashboard(args) -> int:
+    try:
+        # The top floor, imported only by this job: solara is an optional extra.
+        from dashboard import serve
+    except ImportError as exc:
+        print(f"{args.prog}: error: the dashboard needs the viz extra (pip install -e "
+              f"\".[viz]\"): {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGUMENT
+    return serve(host=args.host, port=args.port, open_browser=args.open)
+
+
 def cmd_bench(args) -> int:
     from .bench import run_all
 
@@ -390,6 +402,14 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
     ph.add_argument("--json", action="store_true", help="print summary.json to stdout")
     ph.add_argument("--quiet", action="store_true", help="no progress bar")
     ph.set_defaults(func=cmd_phase)
+
+    dash = sub.add_parser("dashboard", help=JOBS["dashboard"], description=JOBS["dashboard"],
+                          formatter_class=_Help)
+    dash.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    dash.add_argument("--port", type=_typed(int, "port"), default=None,
+                      help="port (default: a free one)")
+    dash.add_argument("--open", action="store_true", help="open the page in a browser")
+    dash.set_defaults(func=cmd_dashboard)
 
     bench = sub.add_parser("bench", help=JOBS["bench"], description=JOBS["bench"],
                            formatter_class=_Help)
