@@ -127,6 +127,20 @@ def _vector(name: str, value, n: int, check, lo: float, hi: float, what: str) ->
     return arr.copy()
 
 
+def _new_ids(model, n: int) -> np.ndarray:
+    """The unique ids Mesa gives the next ``n`` agents of ``model``, in order.
+
+    Mesa up to 3.4 counts ids per model in ``Agent._ids`` and ``Agent.__init__`` draws them
+    (taken here); Mesa 3.5 counts them in ``model.agent_id_counter`` and ``register_agent``
+    assigns them (read here; the registration that follows advances the counter).
+    """
+    counters = getattr(mesa.Agent, "_ids", None)
+    if counters is not None:
+        return np.fromiter(itertools.islice(counters[model], n), np.int64, count=n)
+    start = int(model.agent_id_counter)
+    return np.arange(start, start + n, dtype=np.int64)
+
+
 def _register_many(model, cls: type, agents: list) -> None:
     """Add many agents of one class to Mesa's registry at once.
 
@@ -198,9 +212,8 @@ class Trader(mesa.Agent):
 
     def _join(self, model, capital: float, activity: float, lag: int) -> None:
         book = TraderBook.of(model)
-        uid = next(mesa.Agent._ids[model])
         self._book = book
-        self._row = book.add_rows(type(self), capital, activity, lag, [uid])
+        self._row = book.add_rows(type(self), capital, activity, lag, _new_ids(model, 1))
         book.agents.append(self)
         model.register_agent(self)
 
@@ -241,7 +254,7 @@ class Trader(mesa.Agent):
             extra = (lags.astype(np.int64).tolist(),) if cls.has_lag() else ()
             return [cls(model, *args) for args in zip(cap.tolist(), act.tolist(), *extra)]
         book = TraderBook.of(model)
-        uids = np.fromiter(itertools.islice(mesa.Agent._ids[model], n), np.int64, count=n)
+        uids = _new_ids(model, n)
         first = book.add_rows(cls, cap, act, lags, uids)
         new = object.__new__
         paused = gc.isenabled()
@@ -273,6 +286,11 @@ class Trader(mesa.Agent):
     def unique_id(self) -> int:
         """Mesa's unique id (given in creation order, shared with the model's other agents)."""
         return int(self._book.uid[self._row])
+
+    @unique_id.setter
+    def unique_id(self, value):
+        # Mesa >= 3.5's register_agent assigns the id: the one _new_ids already booked.
+        self._book.uid[self._row] = value
 
     @property
     def index(self) -> int:
