@@ -229,6 +229,7 @@ def _report(result: PhaseScenario) -> str:
             f"(N = {n}) would suggest? The slope of log c* on log p is "
             f"{result.log_slope:.3f} ± {result.log_slope_stderr:.2g}; the data {said}. "
             "(Errors of c* are the root finder's delta-method errors for one lag draw; "
-            "the spread between lag draws, see the lyapunov scenario, is not included.)")
+            "the spread between lag draws, see the lyapunov scenario, is not included. The "
+            "heat map's cells each draw their own lags.)")
     lines.append("")
     return "\n".join(lines)
