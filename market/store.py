@@ -11,7 +11,7 @@ Each column of a :class:`StreamingCollector` is therefore one private anonymous 
 long as the whole run (address space only: an untouched page costs nothing). Once a chunk has
 been written, its pages are returned with ``madvise(MADV_DONTNEED)``, all but the last
 ``history`` rows, which the trend followers may still read. Only the pages of the chunk being
-filled, the one being written and that window are resident.
+filled, the (at most two) being written and that window are resident.
 
 Writing happens on a background thread (pyarrow and file writes release the GIL), so it runs
 beside the simulation instead of after it; a checkpoint waits for it (:meth:`sync`).
@@ -373,9 +373,25 @@ class CsvStore(_Store):
         return store
 
     def tail(self, rows: int) -> dict:
-        frame = self.frame().to_pandas().iloc[-rows:] if rows else None
-        return {name: (frame[name].to_numpy().astype(dt) if frame is not None
-                       else np.empty(0, dt)) for name, dt in STORED_COLUMNS.items()}
+        """The last ``rows`` rows of the stored columns, parsed from the end of the file only."""
+        import io
+
+        if rows <= 0 or self.rows == 0:
+            return {name: np.empty(0, dt) for name, dt in STORED_COLUMNS.items()}
+        with open(self.path, "rb") as handle:
+            header = handle.readline()
+            width = 64
+            while True:  # read back from the recorded end until enough lines are in
+                start = max(len(header), self.bytes - width * (rows + 1))
+                handle.seek(start)
+                lines = handle.read(self.bytes - start).splitlines(keepends=True)
+                if start > len(header):
+                    lines = lines[1:]  # the first may be cut
+                if len(lines) >= rows or start == len(header):
+                    break
+                width *= 4
+        frame = pd.read_csv(io.BytesIO(header + b"".join(lines[-rows:])), index_col=0)
+        return {name: frame[name].to_numpy().astype(dt) for name, dt in STORED_COLUMNS.items()}
 
     def frame(self) -> SeriesFrame:
         return SeriesFrame(self.path, "csv", self.rows)
@@ -430,7 +446,8 @@ class StreamingCollector(SeriesCollector):
     store : ParquetStore or CsvStore
         Where the rows go; its ``rows`` is where this collector starts.
     chunk_steps : int
-        Rows written at a time (>= 1): the memory a column holds is about twice this.
+        Rows written at a time (>= 1): a column holds at most about three times this in
+        memory (the chunk being filled and up to two being written), 8 bytes a row.
     history : int
         Rows kept in memory behind the last one written: at least the longest lag + 2, so
         that the engines can read the returns they need (checked before every run).
@@ -463,7 +480,6 @@ class StreamingCollector(SeriesCollector):
         self._arrays = self._maps.arrays
         self._queue: queue.Queue = queue.Queue(maxsize=1)
         self._error: BaseException | None = None
-        self._pending: tuple[int, int] | None = None  # rows being written by the thread
         self._thread: threading.Thread | None = None
         #: Seconds the simulating thread spent waiting for the writer (the cost of writing
         #: on the run's critical path; the writing itself runs beside the simulation).
@@ -572,8 +588,10 @@ class StreamingCollector(SeriesCollector):
     def flush(self, wait: bool = True) -> None:
         """Hand the rows not yet written to the writer; ``wait`` until they are on disk.
 
-        Raises what the writer raised (an ``OSError`` for a full disk, say): the rows stay in
-        memory and in this collector, the store holds the chunks before them.
+        At most two chunks are in flight (one being written, one queued): handing over a
+        third waits. Raises what the writer raised (an ``OSError`` for a full disk, say):
+        the rows stay in memory and in this collector, the store holds the chunks before
+        them, and they are handed over again at the next flush.
         """
         self._raise_error()
         # Whole chunks of chunk_steps rows; the rest too only when waiting (a checkpoint or
@@ -583,48 +601,47 @@ class StreamingCollector(SeriesCollector):
             hi = min(self._n, lo + self.chunk_steps)
             if not wait and hi - lo < self.chunk_steps:
                 break
-            self._settle()
             if self._thread is None or not self._thread.is_alive():
                 self._thread = threading.Thread(target=self._work, name="series-writer",
                                                 daemon=True)
                 self._thread.start()
-            self._pending = (lo, hi)
+            t0 = time.perf_counter()
             self._queue.put((self._columns(lo, hi), lo + 1))
+            self.wait_seconds += time.perf_counter() - t0
             self._written = hi
+            self._release()
         if wait:
             self.sync()
 
-    def _settle(self) -> None:
-        """Wait for the chunk in flight; then give back the pages no one needs any more."""
-        if self._pending is not None:
-            t0 = time.perf_counter()
-            self._queue.join()
-            self.wait_seconds += time.perf_counter() - t0
-            self._pending = None
-            self._raise_error()
-        keep_from = max(0, min(self._written, self._n - self.history))
+    def _release(self) -> None:
+        """Give back the pages of rows on disk that the engines will not read again."""
+        done = self.store.rows  # rows the writer has finished (an int: read atomically)
+        keep_from = max(0, min(done, self._n - self.history))
         if keep_from > self._released:
             self._maps.release(self._released - self._released % _ROWS_PER_PAGE, keep_from)
             self._released = keep_from - keep_from % _ROWS_PER_PAGE
 
     def _raise_error(self) -> None:
         if self._error is not None:
+            self._queue.join()  # the chunks queued after the failed one are skipped
             exc = self._error
-            # The failed chunk was not written: it is handed over again at the next flush.
             self._error = None
-            self._written = self.store.rows
-            self._pending = None
+            self._written = self.store.rows  # hand the rows not written over again
             raise exc
 
     def sync(self) -> None:
         """Wait until every handed-over row is in the store (``store.rows == len(self)``)."""
-        self._settle()
+        t0 = time.perf_counter()
+        self._queue.join()
+        self.wait_seconds += time.perf_counter() - t0
+        self._raise_error()
+        self._release()
 
     def close(self) -> None:
         """Stop the writer thread (after :meth:`sync`)."""
         if self._thread is not None and self._thread.is_alive():
             with contextlib.suppress(BaseException):
-                self._settle()
+                self.sync()
             self._queue.put(None)
             self._thread.join()
         self._thread = None

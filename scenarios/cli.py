@@ -363,7 +363,7 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
                      help="generator seed (default: fresh, recorded in summary.json)")
     sim.add_argument("--engine", choices=("auto", "agents", "compiled"), default="auto")
     sim.add_argument("--out", default=None, help="output folder (default results/simulate)")
-    sim.add_argument("--format", choices=("parquet", "csv"), default="parquet",
+    sim.add_argument("--format", choices=("parquet", "csv"), default="csv",
                      help="series file: series.parquet (a folder of parts) or series.csv")
     sim.add_argument("--chunk-steps", type=_typed(int, "chunk steps"), default=1_000_000,
                      help="steps written at a time when streaming (runs of 2000000 steps "

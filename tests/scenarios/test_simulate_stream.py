@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 MARKET = ["--value-investors", "1500", "--trend-followers", "1500", "--capital", "0.08",
           "--activity", "0.01", "--lag", "1:100", "--price-noise", "0.01", "--seed", "11",
-          "--quiet"]
+          "--format", "parquet", "--quiet"]
 STEPS = 400_000
 EVERY = ["--checkpoint-every", "4000", "--chunk-steps", "20000"]
 
@@ -128,8 +128,8 @@ def test_sigint_writes_a_checkpoint_exits_130_and_resumes(tmp_path, uninterrupte
 
 def test_csv_kill_and_resume(tmp_path):
     steps = 60_000
-    market = MARKET[:-1] + ["--format", "csv", "--checkpoint-every", "3000",
-                            "--chunk-steps", "6000"]
+    market = [*MARKET[:-3], "--format", "csv", "--checkpoint-every", "3000",
+              "--chunk-steps", "6000"]
     ref = tmp_path / "ref"
     assert sh(*market, "--steps", steps, "--out", ref).returncode == 0
     out = tmp_path / "run"
