@@ -39,6 +39,7 @@ JOBS = {
     "critical": "figures 2-4: the critical population: series, ACF, delta_1, tails, lambda_1",
     "always-active": "the same population trading at every step: random-walk mispricing?",
     "lyapunov": "largest Lyapunov exponent against capital and activity, critical point",
+    "self-organisation": "capital that follows profits: does lambda_1 drift to zero?",
     "simulate": "one model run from command-line parameters: series.csv and summary.json",
     "sweep": "a grid of parameters x seeds from a TOML file, on Dask, resumable (Parquet)",
     "phase": "phase diagram over capital and activity: lambda_1, tail index, critical line",
@@ -55,7 +56,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 class _Help(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    pass
+    """Shows each option's default, unless its help says it already or there is none."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or any(action.default is v for v in (None, False, argparse.SUPPRESS)):
+            return text
+        return super()._get_help_string(action)
 
 
 def _number(text: str) -> float:
@@ -208,12 +215,14 @@ def _simulate_report(args, summary) -> int:
 
 
 def _scenario(name):
-    from . import always_active, critical, kesten, lyapunov, paper, value_investors
+    from . import (always_active, critical, kesten, lyapunov, paper, self_organisation,
+                   value_investors)
 
     return {"paper": paper.paper, "kesten": kesten.kesten,
             "value-investors": value_investors.value_investors,
             "critical": critical.critical, "always-active": always_active.always_active,
-            "lyapunov": lyapunov.lyapunov}[name]
+            "lyapunov": lyapunov.lyapunov,
+            "self-organisation": self_organisation.self_organisation}[name]
 
 
 def cmd_scenario(args) -> int:
@@ -321,7 +330,7 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
         return sp
 
     def kesten_args(sp):
-        sp.add_argument("--n", type=_typed(int, "N"), default=1000, help="traders N")
+        sp.add_argument("--n", type=_typed(int, "N"), default=1000, help="value investors N")
         sp.add_argument("--p", type=_typed(_number, "p"), default=9.5e-3, help="activity p")
         sp.add_argument("--alpha", type=_typed(_number, "alpha"), default=0.1,
                         help="c / lambda")
@@ -343,25 +352,32 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
     scenario("critical")
     scenario("always-active", sizes=("steps",))
     scenario("lyapunov", sizes=("steps",))
+    scenario("self-organisation")
 
     sim = sub.add_parser("simulate", help=JOBS["simulate"], description=JOBS["simulate"],
                          formatter_class=_Help)
-    sim.add_argument("--value-investors", type=_typed(int, "count"), default=1000)
-    sim.add_argument("--trend-followers", type=_typed(int, "count"), default=0)
+    sim.add_argument("--value-investors", type=_typed(int, "count"), default=1000,
+                     help="number of value investors")
+    sim.add_argument("--trend-followers", type=_typed(int, "count"), default=0,
+                     help="number of trend followers")
     sim.add_argument("--capital", type=_typed(_number_or_kinds, "capital"), default=0.1,
                      help="c_i: a number, or value=C1,trend=C2 per kind")
     sim.add_argument("--activity", type=_typed(_number_or_kinds, "activity"), default=9.5e-3,
                      help="p_i: a number, or value=P1,trend=P2 per kind")
     sim.add_argument("--lag", type=_typed(_lag, "lag"), default=1,
                      help="trend-follower lag: N, MIN:MAX (uniform), or a list N1,N2,...")
-    sim.add_argument("--liquidity", type=_typed(_number, "liquidity"), default=1.0)
-    sim.add_argument("--value-noise", type=_typed(_number, "value noise"), default=0.1)
-    sim.add_argument("--price-noise", type=_typed(_number, "price noise"), default=0.0)
+    sim.add_argument("--liquidity", type=_typed(_number, "liquidity"), default=1.0,
+                     help="the market maker's lambda")
+    sim.add_argument("--value-noise", type=_typed(_number, "value noise"), default=0.1,
+                     help="sd of the fundamental's increments, sigma_eta")
+    sim.add_argument("--price-noise", type=_typed(_number, "price noise"), default=0.0,
+                     help="sd of the impact function's noise, sigma_xi")
     sim.add_argument("--steps", type=_typed(int, "steps"), default=None,
                      help="steps to run (default 100000; with --resume: the run's own total)")
     sim.add_argument("--seed", type=_typed(int, "seed"), default=None,
                      help="generator seed (default: fresh, recorded in summary.json)")
-    sim.add_argument("--engine", choices=("auto", "agents", "compiled"), default="auto")
+    sim.add_argument("--engine", choices=("auto", "agents", "compiled"), default="auto",
+                     help="which engine runs the market")
     sim.add_argument("--out", default=None, help="output folder (default results/simulate)")
     sim.add_argument("--format", choices=("parquet", "csv"), default="csv",
                      help="series file: series.parquet (a folder of parts) or series.csv")

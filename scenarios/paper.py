@@ -15,6 +15,7 @@ from .critical import critical
 from .kesten import kesten
 from .lyapunov import lyapunov
 from .report import render
+from .self_organisation import self_organisation
 from .value_investors import MIN_STEPS as VI_MIN_STEPS
 from .value_investors import value_investors
 
@@ -55,6 +56,9 @@ def paper(out="results/paper", steps: int | None = None, seeds: int | None = Non
             out / "always-active", quiet=quiet,
             **({} if steps is None else {"steps": min(steps, ALWAYS_ACTIVE_MAX_STEPS)})),
         "lyapunov": lambda ex: lyapunov(out / "lyapunov", quiet=quiet, executor=ex, **scale),
+        "self-organisation": lambda ex: self_organisation(
+            out / "self-organisation", quiet=quiet, executor=ex, **scale, **many,
+            **({} if steps is None else {"lyapunov_steps": steps})),
     }
     if not parallel:
         results = {name: job(None) for name, job in jobs.items()}

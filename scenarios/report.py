@@ -13,7 +13,8 @@ from .claims import APPROX, FAILS, HOLDS, INCONCLUSIVE, NOT_MEASURED, PAPER, eva
 
 __all__ = ["render"]
 
-ORDER = ("kesten", "value-investors", "critical", "always-active", "lyapunov")
+ORDER = ("kesten", "value-investors", "critical", "always-active", "lyapunov",
+         "self-organisation")
 
 
 def _cell(text) -> str:
@@ -114,6 +115,10 @@ def render(results: dict, elapsed: float) -> str:
     aa = results["always-active"]
     lines += ["", "## Where we differ from the paper, and why", ""]
     lines += _differences(results, verdicts)
+    if results.get("self-organisation") is not None:
+        from .self_organisation import report_section
+
+        lines += ["", "# Beyond the paper", "", report_section(results["self-organisation"])]
     blow = aa.paper_capital_diverged_at_step
     lines += ["", "## Notes", "",
               (f"- With the paper's c = {aa.paper_capital:g} and activity 1 the market explodes "

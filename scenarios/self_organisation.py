@@ -29,7 +29,7 @@ from analysis.correlations import autocorrelation
 from analysis.tails import hill_estimator
 from market import FarmerModel, MarketDivergence
 from market.capital import Reinvest
-from market.io import write_frame
+from market.io import write_frame, write_text
 from market.lyapunov import largest_lyapunov
 
 from .common import (
@@ -233,6 +233,7 @@ def self_organisation(out=None, steps: int = 1_000_000, seeds: int = 4, seed: in
     result = replace(result, wall_seconds=timer.elapsed)
     if out is not None:
         result.write_summary(out)
+        write_text(Path(out) / "REPORT.md", "# " + report_section(result).lstrip("# "))
     return result
 
 

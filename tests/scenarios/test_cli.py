@@ -60,7 +60,10 @@ def test_list_prints_every_job(capsys):
                            "paper", "simulate", "bench"}
     for job in listed:  # every listed job is a real command
         code, help_text, _ = call(capsys, job, "--help")
-        assert code == 0 and "--json" in help_text
+        assert code == 0 and help_text.startswith(f"usage: run.py {job}")
+        assert "(default: None)" not in help_text
+        if job not in ("list", "dashboard"):
+            assert "--json" in help_text
 
 
 # ---------------------------------------------------------------------------- simulate
@@ -77,7 +80,8 @@ def test_simulate_writes_series_and_summary(capsys, tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["parameters"] == {
         "value_investors": 1000, "trend_followers": 0, "capital": 0.1, "activity": 9.5e-3,
-        "lag": 1, "liquidity": 1.0, "value_noise": 0.1, "price_noise": 0.0}
+        "lag": 1, "liquidity": 1.0, "value_noise": 0.1, "price_noise": 0.0,
+        "capital_rule": None}
     assert summary["seed"] == 1
     assert summary["steps_requested"] == summary["steps_run"] == 2000
     assert summary["diverged"] is None
