@@ -40,7 +40,7 @@ JOBS = {
     "always-active": "the same population trading at every step: random-walk mispricing?",
     "lyapunov": "largest Lyapunov exponent against capital and activity, critical point",
     "self-organisation": "capital that follows profits: does lambda_1 drift to zero?",
-    "simulate": "one model run from command-line parameters: series.csv and summary.json",
+    "simulate": "one model run from command-line parameters: its series and summary.json",
     "sweep": "a grid of parameters x seeds from a TOML file, on Dask, resumable (Parquet)",
     "phase": "phase diagram over capital and activity: lambda_1, tail index, critical line",
     "bench": "benchmarks: plain Mesa model vs agent engine vs compiled engine, and the analysis",
@@ -379,7 +379,7 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
     sim.add_argument("--engine", choices=("auto", "agents", "compiled"), default="auto",
                      help="which engine runs the market")
     sim.add_argument("--out", default=None, help="output folder (default results/simulate)")
-    sim.add_argument("--format", choices=("parquet", "csv"), default="csv",
+    sim.add_argument("--format", choices=("parquet", "csv"), default="parquet",
                      help="series file: series.parquet (a folder of parts) or series.csv")
     sim.add_argument("--chunk-steps", type=_typed(int, "chunk steps"), default=1_000_000,
                      help="steps written at a time when streaming (runs of 2000000 steps "

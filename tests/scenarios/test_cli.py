@@ -26,7 +26,7 @@ SERIES_COLUMNS = ["price", "value", "ret", "mispricing", "net_order", "eta", "xi
 
 #: A market that explodes: r_{n+1} = -3 r_n + 3 eta_n passes 1e100 after about 210 steps.
 DIVERGING = ["--value-investors", "2", "--capital", "1.5", "--activity", "1", "--steps", "1000",
-             "--seed", "1"]
+             "--seed", "1", "--format", "csv"]
 
 
 def call(capsys, *argv):
@@ -47,7 +47,8 @@ def assert_one_line_error(err: str):
 
 
 def simulate_args(out, *extra):
-    return ["simulate", "--steps", "2000", "--seed", "1", "--out", out, *extra]
+    return ["simulate", "--steps", "2000", "--seed", "1", "--out", out, "--format", "csv",
+            *extra]
 
 
 # ---------------------------------------------------------------------------- list
@@ -106,11 +107,22 @@ def test_simulate_json_prints_the_summary_file(capsys, tmp_path):
     assert printed == json.loads((tmp_path / "summary.json").read_text())
 
 
+def test_simulate_writes_parquet_by_default(capsys, tmp_path):
+    code, _, err = call(capsys, "simulate", "--steps", "2000", "--seed", "1", "--out", tmp_path)
+    assert code == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["series.parquet", "summary.json"]
+    parquet = pd.read_parquet(tmp_path / "series.parquet")
+    call(capsys, *simulate_args(tmp_path / "csv"))
+    csv = pd.read_csv(tmp_path / "csv" / "series.csv", index_col=0)
+    assert len(parquet) == len(csv) == 2000
+    np.testing.assert_array_equal(parquet["ret"].to_numpy(), csv["ret"].to_numpy())
+
+
 def test_same_seed_same_series(capsys, tmp_path):
     for name, seed in (("a", 7), ("b", 7), ("c", 8)):
         code, _, err = call(capsys, "simulate", "--steps", "2000", "--seed", seed,
-                            "--trend-followers", "100", "--lag", "1:10", "--out",
-                            tmp_path / name)
+                            "--trend-followers", "100", "--lag", "1:10", "--format", "csv",
+                            "--out", tmp_path / name)
         assert code == 0, err
     a, b, c = ((tmp_path / n / "series.csv").read_bytes() for n in "abc")
     assert a == b
@@ -241,7 +253,7 @@ def test_divergence_exits_3_and_writes_what_was_simulated(capsys, tmp_path):
 
 # ---------------------------------------------------------------------------- real process
 @pytest.mark.parametrize("argv, status", [
-    (["simulate", "--steps", "2000", "--seed", "1"], 0),
+    (["simulate", "--steps", "2000", "--seed", "1", "--format", "csv"], 0),
     (["simulate", "--steps", "abc"], 2),
     (["simulate", "--steps", "2000", "--capital", "-1"], 2),
     (["critical", "--steps", "0"], 2),
