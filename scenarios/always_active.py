@@ -14,11 +14,21 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from analysis.stationarity import adf_test, variance_ratio
 from market.io import return_statistics, write_frame
 
-from .common import FIGURE_LOCK, ScenarioResult, Timer, check_sizes, pyplot, run_model, save_figure
+from .common import (
+    FIGURE_LOCK,
+    ScenarioResult,
+    Timer,
+    check_sizes,
+    map_tasks,
+    pyplot,
+    run_model,
+    save_figure,
+)
 from .critical import CRITICAL
 
 __all__ = ["AlwaysActiveScenario", "always_active", "ADF_LONG_LAGS", "MIN_STEPS"]
@@ -76,62 +86,80 @@ class AlwaysActiveScenario(ScenarioResult):
     measured: dict
 
 
+def measure(base: dict, params: dict, steps: int, model_ss, blow_ss, progress: bool) -> dict:
+    """The always-active run and its tests (a task: it can run on any worker)."""
+    _, blow_div = run_model({**base, "activity": 1.0}, 5000, np.random.default_rng(blow_ss))
+    model, diverged = run_model(params, steps, np.random.default_rng(model_ss),
+                                progress=progress)
+    frame = model.results()
+    if not isinstance(frame, pd.DataFrame):  # a streamed store's lazy frame
+        frame = frame.to_pandas()
+    frame = frame.copy()
+    r = frame["ret"].to_numpy()
+    m = frame["mispricing"].to_numpy()
+    out = {"frame": frame, "radius": companion_radius(model.population), "measured": {},
+           "diverged": diverged, "returns": return_statistics(r),
+           "blow_step": None if blow_div is None else blow_div["step"]}
+    if diverged is not None:
+        return out
+    adf_m, adf_r = adf_test(m), adf_test(r)
+    vr = variance_ratio(m)
+    pop = model.population
+    a_vi = float(pop.alpha[: pop.n_value].sum())
+    v = frame["value"].to_numpy()
+    slope = float(np.polyfit(v, m, 1)[0])
+    predicted = -1.0 / (1.0 + a_vi)
+    adf_resid = adf_test(m - predicted * v)
+    walk = predicted * v
+    rest = m - walk
+    # Delta m = Delta walk + Delta rest with var(Delta rest) >> var(Delta walk): an MA root
+    # near -1, where ADF with few lags over-rejects a unit root (Schwert 1989).
+    long_lags = min(ADF_LONG_LAGS, m.size // 8)
+    adf_long = adf_test(m, lags=long_lags)
+    out["measured"] = {
+        "mispricing_adf": adf_m.statistic, "mispricing_adf_lags": adf_m.lags,
+        "mispricing_unit_root": not adf_m.stationary,
+        "mispricing_adf_long": adf_long.statistic,
+        "mispricing_adf_long_lags": long_lags,
+        "mispricing_unit_root_long": not adf_long.stationary,
+        "returns_adf": adf_r.statistic, "returns_stationary": adf_r.stationary,
+        "adf_critical_5pct": adf_m.critical_values["5%"],
+        "mispricing_variance_ratio": dict(zip(map(str, vr.horizons), vr.ratio)),
+        "alpha_vi": a_vi,
+        "mispricing_on_value_slope": slope,
+        "mispricing_on_value_slope_predicted": predicted,
+        "residual_adf": adf_resid.statistic,
+        "residual_stationary": adf_resid.stationary,
+        "walk_variance": float(np.var(walk)), "rest_variance": float(np.var(rest)),
+        "walk_increment_variance": float(np.var(np.diff(walk))),
+        "rest_increment_variance": float(np.var(np.diff(rest)))}
+    return out
+
+
 def always_active(out=None, steps: int = 50_000, seed: int = 2003, quiet: bool = False,
-                  **overrides) -> AlwaysActiveScenario:
-    """Run the always-active market once and test its mispricing and returns."""
+                  executor=None, **overrides) -> AlwaysActiveScenario:
+    """Run the always-active market once and test its mispricing and returns.
+
+    ``executor`` runs the run as a task there (for ``paper``, beside the other scenarios').
+    """
     check_sizes(steps, min_steps=MIN_STEPS)
     timer = Timer()
     base = {**CRITICAL, **overrides}
     params = {**base, "activity": 1.0, "capital": base["capital"] * base["activity"]}
     model_ss, blow_ss = np.random.SeedSequence(seed).spawn(2)
-    _, blow_div = run_model({**base, "activity": 1.0}, 5000, np.random.default_rng(blow_ss))
-    # 10^4 orders a step on the agent engine or a long compiled run: a bar unless quiet.
-    model, diverged = run_model(params, steps, np.random.default_rng(model_ss),
-                                progress=not quiet)
-    frame = model.results()
-    r = frame["ret"].to_numpy()
-    m = frame["mispricing"].to_numpy()
-    radius = companion_radius(model.population)
-    measured, figures = {}, ()
-    if diverged is None:
-        adf_m, adf_r = adf_test(m), adf_test(r)
-        vr = variance_ratio(m)
-        pop = model.population
-        a_vi = float(pop.alpha[: pop.n_value].sum())
-        v = frame["value"].to_numpy()
-        slope = float(np.polyfit(v, m, 1)[0])
-        predicted = -1.0 / (1.0 + a_vi)
-        adf_resid = adf_test(m - predicted * v)
-        walk = predicted * v
-        rest = m - walk
-        # Delta m = Delta walk + Delta rest with var(Delta rest) >> var(Delta walk): an MA
-        # root near -1, where ADF with few lags over-rejects a unit root (Schwert 1989).
-        long_lags = min(ADF_LONG_LAGS, m.size // 8)
-        adf_long = adf_test(m, lags=long_lags)
-        measured = {"mispricing_adf": adf_m.statistic, "mispricing_adf_lags": adf_m.lags,
-                    "mispricing_unit_root": not adf_m.stationary,
-                    "mispricing_adf_long": adf_long.statistic,
-                    "mispricing_adf_long_lags": long_lags,
-                    "mispricing_unit_root_long": not adf_long.stationary,
-                    "returns_adf": adf_r.statistic, "returns_stationary": adf_r.stationary,
-                    "adf_critical_5pct": adf_m.critical_values["5%"],
-                    "mispricing_variance_ratio": dict(zip(map(str, vr.horizons), vr.ratio)),
-                    "alpha_vi": a_vi,
-                    "mispricing_on_value_slope": slope,
-                    "mispricing_on_value_slope_predicted": predicted,
-                    "residual_adf": adf_resid.statistic,
-                    "residual_stationary": adf_resid.stationary,
-                    "walk_variance": float(np.var(walk)), "rest_variance": float(np.var(rest)),
-                    "walk_increment_variance": float(np.var(np.diff(walk))),
-                    "rest_increment_variance": float(np.var(np.diff(rest)))}
-        if out is not None:
-            with FIGURE_LOCK:
-                figures = _figures(Path(out), frame, params, radius, adf_m, adf_r)
+    # 10^4 orders a step: a bar here unless quiet, none on a worker.
+    done = map_tasks(executor, measure, [(base, params, steps, model_ss, blow_ss,
+                                          executor is None and not quiet)], priority=5)[0]
+    measured, figures = done["measured"], ()
+    if measured and out is not None:
+        with FIGURE_LOCK:
+            figures = _figures(Path(out), done["frame"], params, done["radius"],
+                               measured["mispricing_adf"], measured["returns_adf"])
     result = AlwaysActiveScenario(
-        parameters=params, steps=steps, seed=seed, diverged=diverged, spectral_radius=radius,
-        paper_capital=base["capital"],
-        paper_capital_diverged_at_step=None if blow_div is None else blow_div["step"],
-        returns=return_statistics(r), measured=measured, figures=figures)
+        parameters=params, steps=steps, seed=seed, diverged=done["diverged"],
+        spectral_radius=done["radius"], paper_capital=base["capital"],
+        paper_capital_diverged_at_step=done["blow_step"], returns=done["returns"],
+        measured=measured, figures=figures)
     result = replace(result, wall_seconds=timer.elapsed)
     if out is not None:
         result.write_summary(out)
@@ -150,8 +178,8 @@ def _figures(out, frame, params, radius, adf_m, adf_r) -> tuple:
     axes[2].legend()
     axes[2].set_xlabel("step n")
     axes[0].set_title(f"Always active: c = {params['capital']:g}, p = 1, "
-                      f"spectral radius {radius:.4f}; ADF m: {adf_m.statistic:.2f}, "
-                      f"ADF r: {adf_r.statistic:.2f}", fontsize=9)
+                      f"spectral radius {radius:.4f}; ADF m: {adf_m:.2f}, "
+                      f"ADF r: {adf_r:.2f}", fontsize=9)
     name = save_figure(fig, out / "always_active_series.png")
     write_frame(out / "always_active_series.csv",
                 frame[["price", "value", "ret", "mispricing"]])

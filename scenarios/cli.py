@@ -215,8 +215,15 @@ def _simulate_report(args, summary) -> int:
 
 
 def _scenario(name):
-    from . import (always_active, critical, kesten, lyapunov, paper, self_organisation,
-                   value_investors)
+    from . import (
+        always_active,
+        critical,
+        kesten,
+        lyapunov,
+        paper,
+        self_organisation,
+        value_investors,
+    )
 
     return {"paper": paper.paper, "kesten": kesten.kesten,
             "value-investors": value_investors.value_investors,

@@ -168,13 +168,15 @@ def is_dask_client(executor) -> bool:
     return type(executor).__module__.startswith("distributed")
 
 
-def map_tasks(executor, func, arguments: list, progress=None) -> list:
+def map_tasks(executor, func, arguments: list, progress=None, priority: int = 0) -> list:
     """``[func(*args) for args in arguments]``, on ``executor`` when one is given.
 
     ``executor`` is None (run here, in order), a ``distributed.Client`` or any
     ``concurrent.futures.Executor``. Every task gets its own arguments, generators included,
     so the results do not depend on where or in what order the tasks ran. Results come back
     in the order of ``arguments``; ``progress`` (a bar) is advanced as each one arrives.
+    ``priority`` (Dask only) puts long tasks at the head of a shared cluster's queue, so that
+    the last one to finish is not a long one started late.
     """
     if executor is None:
         out = []
@@ -184,8 +186,8 @@ def map_tasks(executor, func, arguments: list, progress=None) -> list:
                 progress.update(1)
         return out
     if is_dask_client(executor):
-        futures = [executor.submit(single_threaded, func, *args, pure=False)
-                   for args in arguments]
+        futures = [executor.submit(single_threaded, func, *args, pure=False,
+                                   priority=priority) for args in arguments]
     else:
         futures = [executor.submit(single_threaded, func, *args) for args in arguments]
     out = []

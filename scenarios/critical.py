@@ -31,10 +31,10 @@ from market.io import return_statistics, write_frame
 from market.lyapunov import largest_lyapunov
 
 from .common import (
+    FIGURE_LOCK,
     ScenarioResult,
     Timer,
     bar,
-    FIGURE_LOCK,
     check_sizes,
     map_tasks,
     mean_and_stderr,
@@ -237,7 +237,7 @@ def critical(out=None, steps: int = 3_000_000, seeds: int = 3, seed: int = 2002,
     progress = bar(seeds, quiet, "critical")
     done = map_tasks(executor, one_run,
                      [(params, steps, j, m, a, lyapunov_steps, out is not None) for j, (m, a) in
-                      enumerate(spawn(seed, seeds))], progress)
+                      enumerate(spawn(seed, seeds))], progress, priority=10)
     if progress is not None:
         progress.close()
     runs = [row for row, _ in done]

@@ -14,7 +14,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.kesten import activity_moment, binomial_moment, kesten_exponent, moment_intervals
+from analysis.kesten import (
+    activity_moment,
+    binomial_moment,
+    kesten_exponent,
+    moment_intervals,
+)
 from market.io import write_frame
 
 from .common import ScenarioResult, Timer, pyplot, save_figure

@@ -21,10 +21,10 @@ from market.lyapunov import critical_activity, critical_capital, largest_lyapuno
 from market.population import build_population
 
 from .common import (
+    FIGURE_LOCK,
     ScenarioResult,
     Timer,
     bar,
-    FIGURE_LOCK,
     check_sizes,
     fmt,
     map_tasks,

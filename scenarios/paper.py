@@ -53,7 +53,7 @@ def paper(out="results/paper", steps: int | None = None, seeds: int | None = Non
             out / "critical", quiet=quiet, executor=ex, **scale, **many,
             **({} if steps is None else {"lyapunov_steps": steps})),
         "always-active": lambda ex: always_active(
-            out / "always-active", quiet=quiet,
+            out / "always-active", quiet=quiet, executor=ex,
             **({} if steps is None else {"steps": min(steps, ALWAYS_ACTIVE_MAX_STEPS)})),
         "lyapunov": lambda ex: lyapunov(out / "lyapunov", quiet=quiet, executor=ex, **scale),
         "self-organisation": lambda ex: self_organisation(
@@ -68,8 +68,7 @@ def paper(out="results/paper", steps: int | None = None, seeds: int | None = Non
         from .executor import dask_client
 
         with dask_client(scheduler, workers, client) as ex:
-            # Kesten's closed form and the one always-active run compute here, in their
-            # driver threads, beside the cluster's tasks.
+            # Each scenario's driver is a thread here; its runs are tasks on the cluster.
             with ThreadPoolExecutor(len(jobs)) as drivers:
                 pending = {name: drivers.submit(job, ex) for name, job in jobs.items()}
                 results = {name: f.result() for name, f in pending.items()}

@@ -19,10 +19,10 @@ from analysis.tails import alternative_hill, ccdf, ccdf_plot, tail_index
 from market.io import return_statistics, write_frame
 
 from .common import (
+    FIGURE_LOCK,
     ScenarioResult,
     Timer,
     bar,
-    FIGURE_LOCK,
     check_sizes,
     map_tasks,
     mean_and_stderr,
@@ -99,7 +99,7 @@ def value_investors(out=None, steps: int = 4_000_000, seeds: int = 4, seed: int 
     progress = bar(seeds, quiet, "value-investors")
     done = map_tasks(executor, one_run,
                      [(params, steps, j, m, a, j == 0) for j, (m, a) in
-                      enumerate(spawn(seed, seeds))], progress)
+                      enumerate(spawn(seed, seeds))], progress, priority=5)
     if progress is not None:
         progress.close()
     runs, first = [row for row, _ in done], done[0][1]

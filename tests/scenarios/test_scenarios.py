@@ -402,3 +402,12 @@ def test_claims_follow_the_numbers(paper_run):
     inside = dict(results, critical=replace(c, tail_upper_mean=3.0, tail_upper_se=0.1,
                                             tail_lower_mean=3.1, tail_lower_se=0.1))
     assert {k.key: v.word for k, _, v in evaluate(inside)}["tails"] == HOLDS
+
+
+def test_paper_on_a_cluster_equals_the_serial_paper_to_the_bit(paper_run, tmp_path):
+    """The fixture ran on a local Dask cluster (the default); here the same, serially."""
+    _, parallel = paper_run
+    serial = paper(tmp_path, steps=PAPER_STEPS, seeds=PAPER_SEEDS, quiet=True, parallel=False)
+    assert set(serial) == set(parallel)
+    for name in serial:
+        assert _without_wall(serial[name]) == _without_wall(parallel[name]), name
