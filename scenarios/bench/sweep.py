@@ -34,12 +34,10 @@ def _spec(steps: int, cells: int, seed: int):
 
 
 def _one(workers: int, steps: int, cells: int) -> dict:
-    from distributed import Client, LocalCluster
-
+    from scenarios.executor import dask_client
     from scenarios.sweep import run_sweep
 
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=":0") as lc, Client(lc) as client:
+    with dask_client(workers=workers) as client:
         with tempfile.TemporaryDirectory() as warm:
             run_sweep(_spec(1000, workers, seed=1), warm, client=client, progress=False)
         with tempfile.TemporaryDirectory() as out:
