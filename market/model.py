@@ -201,7 +201,7 @@ class FarmerModel(mesa.Model):
     >>> frame = model.results()          # price, value, ret, mispricing, ...
     >>> slow = model.agents_by_type[TrendFollower].select(lambda a: a.lag > 90)
     >>> newcomer = Contrarian(model, capital=0.05, activity=0.01, lag=10)  # trades from now on
-    >>> slow[0].remove()                                                   # and this one leaves
+    >>> next(iter(slow)).remove()                                            # and this one leaves
     """
 
     def __init__(
