@@ -172,8 +172,10 @@ def _figures(out: Path, result: PhaseScenario, table: pd.DataFrame) -> tuple:
     write_frame(out / "critical_line.csv", pd.DataFrame(result.critical_line)
                 .set_index("activity"))
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
-    extent = (caps[0], caps[-1], acts[0], acts[-1])
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"wspace": 0.35})
+    # Each cell centred on its grid point, so that the critical line lands where it belongs.
+    dc, dp = (caps[1] - caps[0]) / 2, (acts[1] - acts[0]) / 2
+    extent = (caps[0] - dc, caps[-1] + dc, acts[0] - dp, acts[-1] + dp)
     bound = np.nanmax(np.abs(lam)) if np.isfinite(lam).any() else 1.0
     im = axes[0].imshow(lam, origin="lower", aspect="auto", extent=extent, cmap="RdBu_r",
                         vmin=-bound, vmax=bound, interpolation="nearest")
