@@ -110,7 +110,8 @@ class Claim:
     def decide(self, results: dict) -> tuple[Measured, Verdict]:
         try:
             m = self.measure(results)
-        except (KeyError, TypeError, IndexError) as exc:
+        except (KeyError, TypeError, IndexError, AttributeError, ValueError,
+                ZeroDivisionError) as exc:
             return Measured(None, text=f"not measured ({exc.__class__.__name__}: {exc})"), \
                 Verdict(NOT_MEASURED, "the scenario did not produce this quantity")
         if m.value is None or (isinstance(m.value, float) and not math.isfinite(m.value)):
@@ -242,15 +243,16 @@ def _zero_crossing(kind: str):
 
 def _tails(s):
     c = s["critical"]
-    # Decided on the lighter of the two tails' means (both must lie in the range).
+    # Both tails' means must lie in the range (see _tails_rule).
     upper = (c.tail_upper_mean, c.tail_upper_se)
     lower = (c.tail_lower_mean, c.tail_lower_se)
     share = c.tail_share_in_range
-    return Measured(upper[0], upper[1],
-                    f"upper {_fmt(*upper)}, lower {_fmt(*lower)} over {len(c.tail_runs)} runs "
-                    f"(Hill at k = {c.tail_k}); {share:.0%} of run-tail estimates in [2, 4]"
-                    if _finite(share) else "n/a",
-                    "mean over runs, error between runs", {"lower": lower})
+    text = (f"upper {_fmt(*upper)}, lower {_fmt(*lower)} over {len(c.tail_runs)} runs "
+            f"(Hill at k = {c.tail_k})")
+    if _finite(share):
+        text += f"; {share:.0%} of run-tail estimates in [2, 4]"
+    return Measured(upper[0], upper[1], text, "mean over runs, error between runs",
+                    {"lower": lower})
 
 
 def _tails_rule(m):
@@ -315,7 +317,7 @@ def _beta_rule(m):
     v = consistent(m.value, se, pred)
     return Verdict(v.word, v.reason.replace(f"from {pred:g}", f"from the short-memory "
                                                                f"prediction {pred:.3g}")
-                   + f"; {abs(m.value - 1):.2f} below 1")
+                   + f"; {abs(m.value - 1):.2f} {'below' if m.value < 1 else 'above'} 1")
 
 
 def _acf(s):

@@ -260,7 +260,11 @@ def cmd_sweep(args) -> int:
     from .simulate import check_output_folder
     from .sweep import load_spec, run_sweep
 
-    spec = load_spec(args.spec)
+    try:
+        spec = load_spec(args.spec)
+    except ValueError as exc:
+        # The spec's fields are not flags: name the file and the field as written there.
+        raise ValueError(f"{args.spec}: {exc}") from None
     out = args.out if args.out is not None else f"results/sweep-{spec.name}"
     check_output_folder(out)
     table = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,

@@ -43,7 +43,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
                              f"{scheduler!r}")
         try:
             remote = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise ValueError(f"scheduler: cannot reach {scheduler} ({exc})") from None
         try:
             yield remote

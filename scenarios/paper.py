@@ -63,15 +63,25 @@ def paper(out="results/paper", steps: int | None = None, seeds: int | None = Non
     if not parallel:
         results = {name: job(None) for name, job in jobs.items()}
     else:
-        from concurrent.futures import ThreadPoolExecutor
+        from concurrent.futures import ThreadPoolExecutor, as_completed
 
         from .executor import dask_client
 
         with dask_client(scheduler, workers, client) as ex:
             # Each scenario's driver is a thread here; its runs are tasks on the cluster.
-            with ThreadPoolExecutor(len(jobs)) as drivers:
+            drivers = ThreadPoolExecutor(len(jobs))
+            try:
                 pending = {name: drivers.submit(job, ex) for name, job in jobs.items()}
+                results = {}
+                for done in as_completed(pending.values()):
+                    done.result()  # the first failure (or Ctrl-C) ends the paper at once
                 results = {name: f.result() for name, f in pending.items()}
+            except BaseException:
+                # Cancelled tasks make the drivers' waits raise, so their threads end too.
+                ex.cancel(list(ex.futures.values()), force=True)
+                drivers.shutdown(wait=False, cancel_futures=True)
+                raise
+            drivers.shutdown()
     elapsed = timer.elapsed
     write_text(out / "REPORT.md", render(results, elapsed))
     write_json(out / "summary.json", {

@@ -41,8 +41,9 @@ def _differences(results: dict, verdicts: dict) -> list[str]:
                      f"{verdicts['critical-activity'][0].text} at c = "
                      f"{PAPER['critical_capital']:g} (figure "
                      "`lyapunov/lyapunov_vs_parameters.png`): the paper's c lies "
-                     f"{100 * (1 - PAPER['critical_capital'] / ly.critical_capital):.1f}% below "
-                     "c*. The paper does not say how it located its critical point.")
+                     f"{100 * abs(1 - PAPER['critical_capital'] / ly.critical_capital):.1f}% "
+                     f"{'below' if PAPER['critical_capital'] < ly.critical_capital else 'above'}"
+                     " c*. The paper does not say how it located its critical point.")
         out.append(text)
     beta = verdicts["beta"]
     if beta[1].word != NOT_MEASURED:
@@ -132,9 +133,10 @@ def render(results: dict, elapsed: float) -> str:
               f"{results['value-investors'].seeds} runs; critical "
               f"{results['critical'].steps:,} steps x {len(results['critical'].runs)} runs; "
               f"always active {aa.steps:,} steps; Lyapunov grid "
-              f"{results['lyapunov'].steps:,} steps a point. `--steps` and `--seeds` make "
-              "them larger. Runs are seeded from one root seed per scenario with "
-              "`numpy.random.SeedSequence.spawn`.",
+              f"{results['lyapunov'].steps:,} steps a point. `--steps N` gives every "
+              "scenario (and every Lyapunov estimate) N steps, the always-active run at most "
+              "50,000; `--seeds` sets the runs of each. Runs are seeded from one root seed per "
+              "scenario with `numpy.random.SeedSequence.spawn`.",
               ""]
     for name in ORDER:
         res = results.get(name)

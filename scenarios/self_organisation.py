@@ -451,6 +451,11 @@ def _verdict(result) -> str:
             a, b = rows[0], rows[-1]
             diff = b["drift"] - a["drift"]
             se = math.hypot(a["drift_se"], b["drift_se"])
+            if not math.isfinite(se):
+                parts.append(f"At c0 = {c:g} whether the drift depends on the rate cannot be "
+                             f"judged: one run per rate (rate {b['rate']:g} minus rate "
+                             f"{a['rate']:g}: {fmt(diff)}, no spread).")
+                continue
             dep = "depends" if _significant(diff, se) else "does not measurably depend"
             parts.append(f"At c0 = {c:g} the drift {dep} on the rate (rate {b['rate']:g} minus "
                          f"rate {a['rate']:g}: {fmt(diff, se)}).")

@@ -381,10 +381,36 @@ def _write_row(path: Path, row: dict) -> None:
     os.close(fd)
     try:
         pq.write_table(table, tmp)
+        _fsync(tmp)
         os.replace(tmp, path)
+        _fsync(path.parent)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _fsync(path) -> None:
+    """Flush a file (or a folder's entries) to disk, so that a finished cell survives a crash."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _finished(folder: Path) -> set:
+    """Cells whose file is complete; an unreadable file (a crash mid-write) is removed."""
+    import pyarrow.parquet as pq
+
+    done = set()
+    for path in folder.glob("*.parquet"):
+        try:
+            pq.read_metadata(path)
+        except (OSError, ValueError):
+            path.unlink(missing_ok=True)
+            continue
+        done.add(path.stem)
+    return done
 
 
 def load_table(out):
@@ -396,7 +422,8 @@ def load_table(out):
     if not files:
         return pd.DataFrame()
     frames = [pq.read_table(f).to_pandas() for f in files]
-    return pd.concat(frames, ignore_index=True).sort_values("cell").reset_index(drop=True)
+    table = pd.concat(frames, ignore_index=True)
+    return table.sort_values(["point", "replicate"]).reset_index(drop=True)
 
 
 def _prepare(spec: SweepSpec, out: Path) -> None:
@@ -438,10 +465,13 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
 
     if not isinstance(spec, SweepSpec):
         raise ValueError(f"spec: expected a SweepSpec, got {type(spec).__name__}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
     out = Path(out)
     _prepare(spec, out)
     cells = cells_of(spec)
-    done = {p.stem for p in (out / "cells").glob("*.parquet")}
+    done = _finished(out / "cells")
     if retry_failed and done:
         table = load_table(out)
         done -= set(table.loc[table["status"] == "failed", "cell"])
@@ -456,10 +486,18 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
             from distributed import as_completed
 
             with dask_client(scheduler, workers, client) as ex:
-                futures = [ex.submit(run_cell, spec_dict, *cell, pure=False,
-                                     key=f"cell-{spec.digest}-{cell[0]}") for cell in todo]
-                for future in as_completed(futures):
-                    row = future.result()
+                futures = {ex.submit(run_cell, spec_dict, *cell, pure=False,
+                                     key=f"cell-{spec.digest}-{cell[0]}"): cell for cell in todo}
+                for future in as_completed(list(futures)):
+                    try:
+                        row = future.result()
+                    except Exception as exc:  # the task killed its workers (crash, memory)
+                        cell_id, point, replicate, params = futures[future]
+                        row = {"cell": cell_id, "point": point, "replicate": replicate,
+                               **{f"param_{k}": json.dumps(v) if isinstance(v, (list, dict))
+                                  else v for k, v in params.items()},
+                               "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                               "diverged_step": None, "worker": None, "seconds": math.nan}
                     _write_row(out / "cells" / f"{row['cell']}.parquet", row)
                     if bar is not None:
                         bar.update(1)
@@ -470,6 +508,12 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    for column in table.columns:
+        kinds = {type(v) for v in table[column] if v is not None and v == v}
+        if len(kinds) > 1 and not kinds <= {int, float}:
+            # One grid mixing forms of a parameter (a lag and a lag range): as JSON text.
+            table[column] = [None if v is None else json.dumps(v, default=str)
+                             for v in table[column]]
     fd, tmp = tempfile.mkstemp(prefix=".table.", suffix=".tmp", dir=out)
     os.close(fd)
     try:

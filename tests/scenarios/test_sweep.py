@@ -253,3 +253,32 @@ def test_a_worker_killed_mid_cell_is_replaced_and_the_cell_retried(tmp_path):
     table = result["table"]
     assert len(table) == 4 and set(table["status"]) == {"ok"}
     _same(table, _serial(spec).reindex(columns=table.columns))
+
+
+def test_a_grid_mixing_forms_of_a_parameter_still_writes_its_table(cluster, tmp_path):
+    spec = SweepSpec(**{**SMALL, "grid": {"lag": [5, "1:10"]}, "seeds": 1})
+    table = run_sweep(spec, tmp_path, client=cluster, progress=False)
+    assert len(table) == 2 and set(table["status"]) == {"ok"}
+    assert len(pd.read_parquet(tmp_path / "table.parquet")) == 2
+
+
+def test_an_unreadable_cell_file_is_computed_again(cluster, tmp_path):
+    spec = SweepSpec(**SMALL)
+    first = run_sweep(spec, tmp_path, client=cluster, progress=False)
+    torn = tmp_path / "cells" / f"{first['cell'].iloc[1]}.parquet"
+    torn.write_bytes(b"")  # as a crash between the write and the disk could leave it
+    again = run_sweep(spec, tmp_path, client=cluster, progress=False)
+    _same(again, first)
+
+
+def test_spec_errors_name_the_file_and_field_not_a_flag(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sweep]\nseeds = 0\n[grid]\ncapital = [0.1]\n")
+    proc = _run_py("sweep", bad, "--out", tmp_path / "out", timeout=120)
+    assert proc.returncode == 2
+    assert "bad.toml: seeds: expected an integer >= 1" in proc.stderr
+    assert "--seeds" not in proc.stderr
+    proc = _run_py("sweep", _spec_file(tmp_path), "--out", tmp_path / "out2", "--scheduler",
+                   "foo", timeout=120)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+    assert "--scheduler: cannot reach foo" in proc.stderr
