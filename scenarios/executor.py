@@ -17,8 +17,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
+import threading
 
 __all__ = ["dask_client", "default_workers"]
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 def default_workers() -> int:
@@ -53,8 +59,15 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
     n = default_workers() if workers is None else workers
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+    # Workers started while SIGINT is ignored keep ignoring it: a Ctrl-C is the driver's to
+    # handle (it cancels the tasks and closes the cluster), not a traceback in every worker.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     local = Client(cluster)
     try:
         yield local
