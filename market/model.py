@@ -95,16 +95,22 @@ CHUNK_SECONDS = 0.2
 SERIES_BYTES_PER_STEP = 9 * 8
 
 
+def physical_memory() -> int | None:
+    """This machine's physical memory in bytes, or None where it cannot be read."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 def series_memory_bound() -> int:
     """The most memory a run's recorded series may need: half the machine's physical memory.
 
     ``run(steps)`` refuses a run whose series (and recorded active sets) would need more.
     64 GiB when the physical memory cannot be read.
     """
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
-    except (ValueError, OSError, AttributeError):
-        return 64 * 2**30
+    total = physical_memory()
+    return 64 * 2**30 if total is None else total // 2
 
 
 class MarketDivergence(RuntimeError):

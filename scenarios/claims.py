@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 
 from scipy import stats
 
+from .common import fmt
+
 __all__ = ["PAPER", "Measured", "Verdict", "Claim", "CLAIMS", "evaluate", "printed_digits",
            "equals", "close_to", "consistent", "inside", "positive", "few_rejections",
            "HOLDS", "APPROX", "FAILS", "INCONCLUSIVE", "NOT_MEASURED", "VERDICTS"]
@@ -183,15 +185,6 @@ def few_rejections(rejections: int, runs: int, level: float = 0.05) -> Verdict:
 
 
 # ----------------------------------------------------------------------------- claims
-def _fmt(x, se=None, digits=3):
-    if not _finite(x):
-        return "n/a"
-    text = f"{x:.{digits}g}"
-    if _finite(se):
-        text += f" ± {se:.2g}"
-    return text
-
-
 def _moments(s):
     e = s["kesten"].activity_moments
     values = [e["E[alpha^1]"], e["E[alpha^2]"], e["E[alpha^3]"]]
@@ -212,7 +205,7 @@ def _tail_vi(s):
     v = s["value-investors"]
     methods = sorted({x["k_method"] for x in v.runs})
     return Measured(v.tail_index_mean, v.tail_index_se,
-                    f"{_fmt(v.tail_index_mean, v.tail_index_se)} over {v.seeds} runs "
+                    f"{fmt(v.tail_index_mean, v.tail_index_se)} over {v.seeds} runs "
                     f"(mu = {v.kesten_mu:.3f}; k by {'; '.join(methods)})",
                     "mean over runs, error between runs", {"mu": v.kesten_mu})
 
@@ -224,7 +217,7 @@ def _lyapunov(s):
     if not _finite(se) and len(within) == 1:
         se, how = within[0], "one run: its own batch-means error, without the lag-draw spread"
     return Measured(c.lyapunov_mean, se,
-                    f"{_fmt(c.lyapunov_mean, se, 2)} per step over {len(c.measured_runs)} "
+                    f"{fmt(c.lyapunov_mean, se, 2)} per step over {len(c.measured_runs)} "
                     f"runs ({how})", how)
 
 
@@ -235,7 +228,7 @@ def _zero_crossing(kind: str):
         ly = s["lyapunov"]
         value, se = getattr(ly, f"critical_{kind}"), getattr(ly, f"critical_{kind}_stderr")
         n = len(getattr(ly, f"critical_{kind}_draws"))
-        return Measured(value, se, f"{_fmt(value, se, 4)} over {n} lag draws",
+        return Measured(value, se, f"{fmt(value, se, 4)} over {n} lag draws",
                         "mean over lag draws, error between draws")
 
     return measure
@@ -247,7 +240,7 @@ def _tails(s):
     upper = (c.tail_upper_mean, c.tail_upper_se)
     lower = (c.tail_lower_mean, c.tail_lower_se)
     share = c.tail_share_in_range
-    text = (f"upper {_fmt(*upper)}, lower {_fmt(*lower)} over {len(c.tail_runs)} runs "
+    text = (f"upper {fmt(*upper)}, lower {fmt(*lower)} over {len(c.tail_runs)} runs "
             f"(Hill at k = {c.tail_k})")
     if _finite(share):
         text += f"; {share:.0%} of run-tail estimates in [2, 4]"
@@ -268,7 +261,7 @@ def _tails_rule(m):
 def _clustering(s):
     c = s["critical"]
     return Measured(c.vol_acf_lag1_mean, c.vol_acf_lag1_se,
-                    f"acf of |r| at lag 1: {_fmt(c.vol_acf_lag1_mean, c.vol_acf_lag1_se)} "
+                    f"acf of |r| at lag 1: {fmt(c.vol_acf_lag1_mean, c.vol_acf_lag1_se)} "
                     f"over {len(c.measured_runs)} runs", "mean over runs, error between runs")
 
 
@@ -295,14 +288,14 @@ def _decay_rule(m):
 def _beta(s):
     c = s["critical"]
     if c.beta_1_long_mean is None:
-        return Measured(None, text=f"beta_1 = {_fmt(c.beta_1_mean, c.beta_1_se)} on tau in "
+        return Measured(None, text=f"beta_1 = {fmt(c.beta_1_mean, c.beta_1_se)} on tau in "
                                    f"{c.beta_1_range} only; the runs are too short for a "
                                    "window past three correlation times")
     pred, pred_se = c.beta_1_short_memory_mean, c.beta_1_short_memory_se
-    text = (f"{_fmt(c.beta_1_long_mean, c.beta_1_long_se)} on tau in {c.beta_1_long_range}; "
+    text = (f"{fmt(c.beta_1_long_mean, c.beta_1_long_se)} on tau in {c.beta_1_long_range}; "
             f"short memory (the fitted exponential volatility decay) predicts "
-            f"{_fmt(pred, pred_se)} there; below the correlation time "
-            f"{_fmt(c.beta_1_mean, c.beta_1_se)} on {c.beta_1_range}")
+            f"{fmt(pred, pred_se)} there; below the correlation time "
+            f"{fmt(c.beta_1_mean, c.beta_1_se)} on {c.beta_1_range}")
     return Measured(c.beta_1_long_mean, c.beta_1_long_se, text,
                     "mean over runs, error between runs", {"predicted": pred,
                                                            "predicted_se": pred_se})
@@ -329,7 +322,7 @@ def _acf(s):
         hac = c.acf_lag1_hac_se
         se, how = (hac[0] if hac else math.nan), "one run: its HAC (Newey-West) error"
     return Measured(c.acf_lag1_mean, se,
-                    f"lag-1 acf {_fmt(c.acf_lag1_mean, se)} ({how}; the error that assumes "
+                    f"lag-1 acf {fmt(c.acf_lag1_mean, se)} ({how}; the error that assumes "
                     f"independent data, 1/sqrt(n), is {c.iid_band / 1.96:.2g})", how)
 
 

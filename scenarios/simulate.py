@@ -17,7 +17,6 @@ Every file appears under its final name only when complete.
 from __future__ import annotations
 
 import inspect
-import os
 import shutil
 import tempfile
 import time
@@ -32,7 +31,7 @@ from market.io import (
     write_frame,
     write_json,
 )
-from market.model import FarmerModel, MarketDivergence
+from market.model import FarmerModel, MarketDivergence, physical_memory
 from market.store import DEFAULT_CHUNK_STEPS, FORMATS, STORED_COLUMNS, ParquetStore
 
 __all__ = ["simulate", "resume", "MODEL_KEYWORDS", "check_memory", "check_output_folder",
@@ -271,14 +270,6 @@ def _remove_stale_series(out: Path) -> None:
 #: Bytes a step of the series costs at its peak (9 columns of 8 bytes, kept and then copied
 #: into the results frame and its CSV text).
 BYTES_PER_STEP = 3 * 72
-
-
-def physical_memory() -> int | None:
-    """This machine's physical memory in bytes, or None where it cannot be read."""
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def check_memory(steps: int, fraction: float = 0.5, stream: bool | None = None) -> None:
