@@ -543,6 +543,9 @@ MAX_TOTAL_ALPHA = 1e200
 #: of its norm lies in their span to working precision (an exactly singular ``J(n)``, e.g.
 #: ``A_n(theta_max) = 0``, leaves such a rounding-level residue): its ``log |R_jj|`` is -inf.
 SINGULAR_RTOL = 64 * np.finfo(np.float64).eps
+#: ``replay_mode`` of :func:`largest_exponent_kernel`: draw the active sets, draw and keep
+#: them, or read kept ones.
+SAMPLE, RECORD, REPLAY = 0, 1, 2
 
 
 @nb.njit(cache=True)
@@ -583,7 +586,8 @@ def _renormalise(buf, head, log_total):
 
 @nb.njit(cache=True)
 def largest_exponent_kernel(
-    rng, members, bin_ptr, bin_rate, accept, w_r, w_lag, lag, x0, transient, checkpoints
+    rng, members, bin_ptr, bin_rate, accept, w_r, w_lag, lag, x0, transient, checkpoints,
+    replay_mode, replay_ptr, replay_rows
 ):
     """Iterate one tangent vector and record its accumulated log growth.
 
@@ -614,6 +618,16 @@ def largest_exponent_kernel(
     checkpoints : ndarray of int64
         Strictly increasing counts of measured steps, the last being their total; the vector is
         renormalised after each.
+    replay_mode : int
+        :data:`SAMPLE` (draw the active sets), :data:`RECORD` (draw them and keep them in
+        ``replay_ptr`` and ``replay_rows``) or :data:`REPLAY` (read them from there, drawing
+        nothing: ``rng`` is left untouched).
+    replay_ptr : ndarray of int64, shape (transient + total + 1,)
+        The active set of step ``s`` (1-based) is ``replay_rows[replay_ptr[s - 1]:
+        replay_ptr[s]]``, in the sampler's order. Unused (any size) with :data:`SAMPLE`.
+    replay_rows : ndarray of int32
+        The rows. A recording that does not fit stops recording (the iteration goes on,
+        sampled as with :data:`SAMPLE`) and is reported by ``recorded``.
 
     Returns
     -------
@@ -623,11 +637,24 @@ def largest_exponent_kernel(
     collapse : int
         The number of steps (counting the transient) after which the vector was found exactly
         zero, or -1.
+    recorded : int
+        With :data:`RECORD`, the number of steps whose active sets were all kept (the whole
+        run unless the rows ran out, or the vector collapsed first); 0 otherwise.
+
+    Notes
+    -----
+    Replaying only changes where the active sets come from: the arithmetic is the same code on
+    the same rows in the same order, so a replay returns to the bit what sampling from the
+    recorded run's generator returns (``tests/market/test_lyapunov.py``).
     """
     d = x0.size
     buf = x0.copy()
     head = d - 1  # buf[(head - j) % d] holds r_{n-j}
-    active = np.empty(members.size, dtype=np.int64)
+    active = np.empty(members.size, dtype=np.int32)
+    recording = replay_mode == RECORD
+    replaying = replay_mode == REPLAY
+    recorded = 0
+    used = 0
     cum = np.full(checkpoints.size, -math.inf)
     log_total = 0.0
     run = 0
@@ -639,12 +666,28 @@ def largest_exponent_kernel(
     ck = 0
     next_ck = transient + checkpoints[0]
     for step in range(1, total + 1):
-        k = sample_active(rng, members, bin_ptr, bin_rate, accept, active)
+        if replaying:
+            rows = replay_rows
+            first = replay_ptr[step - 1]
+            k = replay_ptr[step] - first
+        else:
+            rows = active
+            first = 0
+            k = sample_active(rng, members, bin_ptr, bin_rate, accept, active)
+            if recording:
+                if used + k <= replay_rows.size:
+                    for j in range(k):
+                        replay_rows[used + j] = active[j]
+                    used += k
+                    replay_ptr[step] = used
+                    recorded = step
+                else:
+                    recording = False
         pos = 0.0
         neg = 0.0
         lagged = 0.0
         for j in range(k):
-            i = active[j]
+            i = rows[first + j]
             w = w_r[i]
             if w > 0.0:
                 pos += w
@@ -668,7 +711,7 @@ def largest_exponent_kernel(
         if step == transient or step == next_ck or abs(new) > BIG or run >= d:
             log_total, run = _renormalise(buf, head, log_total)
             if run < 0:
-                return cum, step
+                return cum, step, recorded
             if step == transient:
                 log_total = 0.0
             if step == next_ck:
@@ -676,7 +719,7 @@ def largest_exponent_kernel(
                 ck += 1
                 if ck < checkpoints.size:
                     next_ck = transient + checkpoints[ck]
-    return cum, -1
+    return cum, -1, recorded
 
 
 @nb.njit(cache=True)

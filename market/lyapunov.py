@@ -96,7 +96,14 @@ from analysis.lyapunov import (
     zero_crossing,
 )
 
-from .kernels import MAX_TOTAL_ALPHA, largest_exponent_kernel, spectrum_kernel
+from .kernels import (
+    MAX_TOTAL_ALPHA,
+    RECORD,
+    REPLAY,
+    SAMPLE,
+    largest_exponent_kernel,
+    spectrum_kernel,
+)
 from .population import Population, build_population
 from .sampler import ActivationSampler
 
@@ -261,6 +268,12 @@ def largest_lyapunov(
     multiplication by ``-alpha^vi_n`` and ``lambda_1 = E[log alpha^vi_n]``). Exactly zero
     vectors are detected and reported as ``-inf`` (see the module docstring).
     """
+    return _largest(population, steps, rng, transient, renormalize_every, batches)
+
+
+def _largest(population, steps, rng, transient, renormalize_every, batches, replay=None):
+    """:func:`largest_lyapunov`, reading the active sets from ``replay`` (a :class:`_Replay`)
+    when it holds those that ``rng`` would draw, and keeping them there when it does not."""
     pop = _population(population)
     dim = pop.max_lag + 1
     _check_cost(pop, steps, transient)
@@ -283,7 +296,11 @@ def largest_lyapunov(
     sampler = ActivationSampler(pop.activity)
     x0 = rng.standard_normal(dim)
     x0 /= np.linalg.norm(x0)
-    cum, collapse = largest_exponent_kernel(
+    total = transient + int(checkpoints[-1])
+    mode, ptr, rows = SAMPLE, _NO_PTR, _NO_ROWS
+    if replay is not None:
+        mode, ptr, rows = replay.plan(pop, rng, total)
+    cum, collapse, recorded = largest_exponent_kernel(
         rng,
         sampler.members,
         sampler.bin_ptr,
@@ -293,7 +310,12 @@ def largest_lyapunov(
         x0,
         transient,
         checkpoints,
+        mode,
+        ptr,
+        rows,
     )
+    if mode == RECORD:
+        replay.recorded(recorded == total)
     return growth_result(cum, checkpoints, ends, collapse, transient=transient, dimension=dim,
                          renormalize_every=every,
                          empty_step_probability=_empty_step_probability(pop), seed=seed)
@@ -426,13 +448,68 @@ def _base_population(function, market, n_trend, name, fixed, lag, liquidity, rng
                             liquidity=1.0 if liquidity is None else liquidity, rng=rng)
 
 
+#: Most bytes that :func:`critical_capital` keeps of the active sets of its common seed (see
+#: :class:`_Replay`): 4 bytes per activation plus 8 per step. The paper's critical market (10^4
+#: traders at p = 0.01) over 5 x 10^5 steps needs about 0.2 GB. A search that would need more
+#: draws the sets afresh at every evaluation, with the same result.
+REPLAY_MAX_BYTES = 2**29
+
+_NO_PTR = np.zeros(1, dtype=np.int64)
+_NO_ROWS = np.zeros(1, dtype=np.int32)
+
+
+class _Replay:
+    """The active sets that one generator state draws for one activity plan, kept by the first
+    evaluation of a search over capitals and read by the next ones.
+
+    Under common random numbers every evaluation of lambda_1(c) restarts the same
+    seed, and the activities do not depend on ``c``: every evaluation draws the same active
+    sets, and drawing them is most of its cost. :func:`largest_exponent_kernel` computes the
+    same thing from kept sets as from drawn ones (same rows, same order, same code), so the
+    search returns the same result to the bit with or without this.
+    """
+
+    def __init__(self, max_bytes: int | None = None):
+        self.max_bytes = REPLAY_MAX_BYTES if max_bytes is None else max_bytes
+        self.key = None
+        self.ptr = self.rows = None
+        self.pending = None
+
+    def plan(self, pop: Population, rng, total: int):
+        """``(mode, ptr, rows)`` for the kernel: replay if the sets are kept for this key,
+        else record them if they fit in ``max_bytes``, else sample."""
+        key = (pop.activity.tobytes(), total, repr(rng.bit_generator.state))
+        if self.key == key:
+            return REPLAY, self.ptr, self.rows
+        mean = total * float(np.sum(pop.activity))
+        # The activations are a sum of independent Bernoulli draws: variance below the mean.
+        room = int(mean + 8.0 * math.sqrt(mean) + 1024)
+        if pop.n >= 2**31 or 4 * room + 8 * (total + 1) > self.max_bytes:
+            return SAMPLE, _NO_PTR, _NO_ROWS
+        ptr = np.zeros(total + 1, dtype=np.int64)
+        rows = np.empty(room, dtype=np.int32)
+        self.pending = (key, ptr, rows)
+        return RECORD, ptr, rows
+
+    def recorded(self, complete: bool) -> None:
+        """Keep the sets just recorded if every step's set was (no collapse, enough room)."""
+        key, ptr, rows = self.pending
+        self.pending = None
+        if complete:
+            self.key, self.ptr, self.rows = key, ptr, rows
+
+
 def _critical(name, make, default_bracket, bracket, steps, rng, xtol, slope_step, lo_limit,
-              hi_limit, kwargs):
-    """Draw the common seed once, then find where lambda_1 of ``make(x)`` crosses zero."""
+              hi_limit, kwargs, replay=None):
+    """Draw the common seed once, then find where lambda_1 of ``make(x)`` crosses zero.
+
+    ``replay`` (a :class:`_Replay`) keeps the active sets of the common seed when they are the
+    same at every ``x`` (a search over capitals; over activities they differ)."""
     seed = int(rng.integers(np.iinfo(np.int64).max))
 
     def exponent_at(x):
-        return largest_lyapunov(make(x), steps, np.random.default_rng(seed), **kwargs)
+        return _largest(make(x), steps, np.random.default_rng(seed), kwargs["transient"],
+                        kwargs["renormalize_every"], kwargs["batches"], replay)
 
     found = zero_crossing(name, exponent_at, bracket, default_bracket=default_bracket,
                           xtol=xtol, slope_step=slope_step, lo_limit=lo_limit,
@@ -455,6 +532,7 @@ def critical_capital(
     batches: int | None = None,
     renormalize_every: int | None = None,
     slope_step: float = 0.05,
+    replay_bytes: int | None = None,
 ) -> CriticalPointResult:
     """The common capital ``c`` at which the largest Lyapunov exponent is zero.
 
@@ -493,6 +571,12 @@ def critical_capital(
         Passed to :func:`largest_lyapunov`.
     slope_step : float
         Relative half-width of the central difference giving the slope at the root.
+    replay_bytes : int, optional
+        Memory the search may keep the common seed's active sets in (default
+        :data:`REPLAY_MAX_BYTES`; 0 draws them afresh at every evaluation). They take 4 bytes
+        per activation and 8 per step, about 0.2 GB for the paper's critical market (10^4
+        traders at p = 0.01) over 5 x 10^5 steps. The first evaluation draws and keeps them,
+        the others read them instead of drawing: the result is the same to the bit either way.
 
     Returns
     -------
@@ -531,9 +615,11 @@ def critical_capital(
             )
         return expand_bracket(evaluate, base.liquidity / total_p, "capital", math.inf)
 
+    replay = _Replay(None if replay_bytes is None
+                     else check_integer("replay_bytes", replay_bytes, 0))
     return _critical("capital", make, default_bracket, bracket, steps, rng, xtol, slope_step,
                      0.0, math.inf, dict(transient=transient, batches=batches,
-                                   renormalize_every=renormalize_every))
+                                   renormalize_every=renormalize_every), replay)
 
 
 def critical_activity(

@@ -9,7 +9,11 @@ On ``n`` Student-t(3) returns (fat tails with index 3, as the paper's critical r
   target 2 s;
 - ``analysis.lyapunov.largest_lyapunov`` on the paper's critical population (``N_v = N_tf =
   5000``, ``c = 0.08``, ``p = 0.01``, lags uniform on 1..100, ``lambda = 1``) over ``n / 10``
-  steps (10^6 by default), target 2 s once compiled.
+  steps (10^6 by default), target 2 s once compiled;
+- ``market.lyapunov.critical_capital`` on the same population with ``n / 20`` steps per
+  evaluation (5 x 10^5, as the paper's lyapunov scenario) in the bracket (0.04, 0.12), twice:
+  with the common seed's active sets kept and replayed (the default), and drawn afresh at
+  every evaluation (``replay_bytes=0``); same result to the bit, no target.
 
 Each function is called once to warm up (numba compilation or cache load, first-touch page
 faults); that call is reported as ``first_seconds`` and left out of the statistics. Then it is
@@ -44,7 +48,7 @@ DEFAULT_N, DEFAULT_LYAPUNOV_STEPS = 10**7, 10**6
 ACF_LAGS = 1000
 
 
-def _measure(name: str, size: int, target: float, call, repeats: int,
+def _measure(name: str, size: int, target: float | None, call, repeats: int,
              default: int = DEFAULT_N) -> dict:
     start = time.perf_counter()
     call()
@@ -66,7 +70,7 @@ def _measure(name: str, size: int, target: float, call, repeats: int,
         "first_seconds": first,
         "target_seconds": target,
         "at_target_size": bool(size >= default),
-        "meets_target": bool(median <= target),
+        "meets_target": None if target is None else bool(median <= target),
     }
 
 
@@ -100,7 +104,7 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
         log_spaced_taus,
     )
     from analysis.tails import alternative_hill
-    from market.lyapunov import largest_lyapunov
+    from market.lyapunov import critical_capital, largest_lyapunov
     from market.population import as_generator, build_population
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 10 * ACF_LAGS:
@@ -135,19 +139,27 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
                          TARGETS["largest_lyapunov"],
                          lambda: largest_lyapunov(population, steps=steps, rng=seed),
                          repeats, default=DEFAULT_LYAPUNOV_STEPS))
+    search_steps = steps // 2
+    for label, budget in (("active sets replayed", None), ("drawn at every evaluation", 0)):
+        rows.append(_measure(
+            f"critical_capital, {label}", search_steps, None,
+            lambda budget=budget: critical_capital(population, steps=search_steps, rng=seed,
+                                                   bracket=(0.04, 0.12), replay_bytes=budget),
+            repeats, default=DEFAULT_LYAPUNOV_STEPS // 2))
     return rows
 
 
 def print_table(rows: list[dict], file=None) -> None:
     """Print the rows of :func:`run` as a table."""
     file = sys.stdout if file is None else file
-    print(f"{'benchmark':<46}{'n':>12}{'median s':>10}{'min s':>9}{'max s':>9}{'first s':>9}"
+    print(f"{'benchmark':<52}{'n':>12}{'median s':>10}{'min s':>9}{'max s':>9}{'first s':>9}"
           f"{'target s':>10}  ok", file=file)
     for row in rows:
-        print(f"{row['name']:<46}{row['n']:>12,}{row['median_seconds']:>10.3f}"
+        target, ok = row["target_seconds"], row["meets_target"]
+        print(f"{row['name']:<52}{row['n']:>12,}{row['median_seconds']:>10.3f}"
               f"{row['min_seconds']:>9.3f}{row['max_seconds']:>9.3f}{row['first_seconds']:>9.3f}"
-              f"{row['target_seconds']:>10.1f}  {'yes' if row['meets_target'] else 'NO'}",
-              file=file)
+              f"{'-' if target is None else f'{target:.1f}':>10}  "
+              f"{'-' if ok is None else 'yes' if ok else 'NO'}", file=file)
 
 
 def main(argv=None) -> int:

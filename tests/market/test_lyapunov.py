@@ -715,3 +715,107 @@ def test_python_strategies_have_no_population():
     Noise(model, capital=0.1, activity=0.5)
     with pytest.raises(ValueError, match="^population: the market holds Noise traders"):
         model.population
+
+
+# --------------------------------------------------------------- replayed active sets
+# A search over capitals draws the active sets of its common seed once and replays them
+# (market.lyapunov._Replay): the same result to the bit as drawing them at every evaluation.
+
+def _mixed(capital, activity=0.3, n=10):
+    return build_population(n, n, capital=capital, activity=activity,
+                            lag=[1 + j % 4 for j in range(n)])
+
+
+def _same(a, b):
+    assert a.exponent == b.exponent and a.stderr == b.stderr
+    assert np.array_equal(a.batch_exponents, b.batch_exponents)
+
+
+def test_replayed_active_sets_give_the_sampled_result_to_the_bit():
+    import market.lyapunov as lyap
+
+    replay = lyap._Replay()
+    for c in (0.1, 0.25, 0.4):
+        fresh = largest_lyapunov(_mixed(c), 5000, rng=np.random.default_rng(9))
+        rng = np.random.default_rng(9)
+        via = lyap._largest(_mixed(c), 5000, rng, None, None, None, replay)
+        _same(fresh, via)
+        assert replay.key is not None
+        after_x0 = np.random.default_rng(9)
+        after_x0.standard_normal(5)  # dim = max lag + 1
+        # The first evaluation drew (and kept) the sets; the next ones drew nothing.
+        drew = rng.bit_generator.state != after_x0.bit_generator.state
+        assert drew == (c == 0.1)
+    # Another seed or other activities: drawn and kept afresh, with the sampled result.
+    for seed, activity in ((10, 0.3), (10, 0.2)):
+        key = replay.key
+        fresh = largest_lyapunov(_mixed(0.25, activity), 5000, rng=np.random.default_rng(seed))
+        via = lyap._largest(_mixed(0.25, activity), 5000, np.random.default_rng(seed), None,
+                            None, None, replay)
+        _same(fresh, via)
+        assert replay.key != key
+
+
+def test_a_recording_without_room_samples_on_and_is_not_kept():
+    import market.kernels as kernels
+    import market.lyapunov as lyap
+
+    pop = _mixed(0.25)
+    sampler = ActivationSampler(pop.activity)
+    checkpoints = np.arange(100, 2001, 100, dtype=np.int64)
+    x0 = np.full(5, 1 / math.sqrt(5))
+
+    def run(mode, ptr, rows):
+        return kernels.largest_exponent_kernel(
+            np.random.default_rng(4), sampler.members, sampler.bin_ptr, sampler.bin_rate,
+            sampler.accept, *lyap._tangent_arrays(pop), x0, 50, checkpoints, mode, ptr, rows)
+
+    cum, collapse, recorded = run(kernels.SAMPLE, lyap._NO_PTR, lyap._NO_ROWS)
+    assert collapse == -1 and recorded == 0
+    ptr = np.zeros(2051, dtype=np.int64)
+    short = run(kernels.RECORD, ptr, np.empty(100, dtype=np.int32))
+    assert np.array_equal(short[0], cum) and 0 < short[2] < 2050
+    rows = np.empty(20 * 2050, dtype=np.int32)
+    full = run(kernels.RECORD, ptr, rows)
+    assert np.array_equal(full[0], cum) and full[2] == 2050
+    assert np.array_equal(run(kernels.REPLAY, ptr, rows)[0], cum)
+    # Too big for the budget: not even recorded.
+    replay = lyap._Replay(max_bytes=1000)
+    assert replay.plan(pop, np.random.default_rng(4), 2050)[0] == kernels.SAMPLE
+
+
+def test_a_collapsed_recording_is_not_kept():
+    import market.lyapunov as lyap
+
+    # Value investors only, p < 1: a step with nobody active zeroes the vector.
+    pop = build_population(2, 0, capital=0.5, activity=0.3)
+    replay = lyap._Replay()
+    res = lyap._largest(pop, 1000, np.random.default_rng(1), None, None, None, replay)
+    assert res.exponent == -math.inf and replay.key is None
+
+
+def test_critical_capital_is_the_same_with_and_without_replay(monkeypatch):
+    import market.lyapunov as lyap
+
+    import market.kernels as kernels
+
+    modes = []
+    kernel = lyap.largest_exponent_kernel
+
+    def spy(*a):
+        modes.append(a[-3])
+        return kernel(*a)
+
+    monkeypatch.setattr(lyap, "largest_exponent_kernel", spy)
+    args = dict(steps=20_000, rng=5, bracket=(0.05, 0.5))
+    kept = critical_capital(10, 10, 0.3, (1, 4), **args)
+    assert modes[0] == kernels.RECORD and set(modes[1:]) == {kernels.REPLAY}
+    modes.clear()
+    drawn = critical_capital(10, 10, 0.3, (1, 4), replay_bytes=0, **args)
+    assert set(modes) == {kernels.SAMPLE}
+    assert kept.to_dict() == drawn.to_dict()
+    monkeypatch.setattr(lyap, "REPLAY_MAX_BYTES", 0)  # the default budget, read at each call
+    assert critical_capital(10, 10, 0.3, (1, 4), **args).to_dict() == kept.to_dict()
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="replay_bytes"):
+            critical_capital(10, 10, 0.3, (1, 4), replay_bytes=bad, **args)
