@@ -513,11 +513,19 @@ class Run:
             On SIGINT, after a checkpoint.
         MarketDivergence
             If the market explodes (after a checkpoint of the steps up to it).
+        ValueError
+            For a bad ``steps``, or a finished run (:meth:`finish`) not reopened
+            (:meth:`reopen`) first: its series already have their final name.
         """
         from .model import MarketDivergence, progress_bar
 
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
             raise ValueError(f"steps: expected an integer >= 0, got {steps!r}")
+        if self.store.finished and steps > 0:
+            raise ValueError(
+                f"steps: the run in {self.folder} is finished (its series are in "
+                f"{self.store.final_path}); call reopen() before extending it"
+            )
         model = self.model
         engine = model.resolve_engine(steps, self.options["engine"] if engine is None
                                       else engine)

@@ -66,6 +66,12 @@ def test_resume_twice_and_extend_a_finished_run(tmp_path):
     run.advance(STEPS - 12_000 - 10_000)
     run.finish()
     run = Run.open(tmp_path)
+    final = sorted(p.read_bytes() for p in (tmp_path / "series.parquet").iterdir())
+    # A finished run is extended only after reopen(); before it, nothing is run or written.
+    with pytest.raises(ValueError, match="finished .*call reopen"):
+        run.advance(10)
+    assert run.model.steps == STEPS - 10_000
+    assert sorted(p.read_bytes() for p in (tmp_path / "series.parquet").iterdir()) == final
     run.reopen()
     run.advance(10_000)
     run.finish()
