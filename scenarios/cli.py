@@ -400,14 +400,70 @@ def _model_params(args) -> dict:
             "price_noise": args.price_noise}
 
 
+#: The flags of ``model_args``, by destination: they set the linear model's parameters.
+LINEAR_FLAGS = ("value_investors", "trend_followers", "capital", "activity", "lag",
+                "liquidity", "value_noise", "price_noise")
+
+
+def _param_value(text: str):
+    """``--param`` values: an integer, a number, or ``MIN:MAX`` (a range of either)."""
+    def number(part):
+        for kind in (int, float):
+            try:
+                return kind(part)
+            except ValueError:
+                pass
+        raise ValueError(f"--param: expected NAME=VALUE with a number or MIN:MAX, got {text!r}")
+
+    lo, sep, hi = text.partition(":")
+    return (number(lo), number(hi)) if sep else number(text)
+
+
+def _simulated_params(args) -> dict:
+    """The parameters of ``--model``: the linear flags for farmer, ``--param`` otherwise."""
+    params = args.param or []
+    if args.model == "farmer":
+        if params:
+            raise ValueError("--param: only with --model farmer-joshi (the farmer model's "
+                             "parameters are the flags --value-investors ... --price-noise)")
+        return _model_params(args)
+    changed = [dest for dest in LINEAR_FLAGS if getattr(args, dest) != args.defaults[dest]]
+    if changed:
+        from .daily import MODELS
+
+        raise ValueError(f"{FLAGS[changed[0]]}: a flag of --model farmer; give {args.model}'s "
+                         f"parameters as --param NAME=VALUE, NAME one of "
+                         f"{', '.join(MODELS[args.model]['keywords'])}")
+    out = {}
+    for item in params:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--param: expected NAME=VALUE, got {item!r}")
+        out[name] = _param_value(value)
+    return out
+
+
 def cmd_facts(args) -> int:
     from market import MarketDivergence
 
+    from .daily import model_keywords
     from .facts import facts
 
     data = args.data if args.data is not None else ([] if args.simulate else ["sp500"])
+    simulate = None
+    if args.simulate:
+        simulate = _simulated_params(args)
+        try:  # refused before any data is read
+            model_keywords(args.model, simulate)
+        except ValueError as exc:
+            if args.model == "farmer":
+                raise
+            raise ValueError(str(exc).replace("parameters: ", "--param: ", 1)) from None
+    elif args.param or args.model != "farmer":
+        raise ValueError("--model: --model and --param choose the simulated market: add "
+                         "--simulate")
     try:
-        table = facts(data, simulate=_model_params(args) if args.simulate else None,
+        table = facts(data, simulate=simulate, model=args.model,
                       steps_per_day=args.steps_per_day, days=args.days, seed=args.seed,
                       bootstrap=args.bootstrap, date_column=args.date_column,
                       price_column=args.price_column, volume_column=args.volume_column,
@@ -704,7 +760,14 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
                     help="volume column of a file (default: none; Volume for sp500, nasdaq)")
     fa.add_argument("--simulate", action="store_true",
                     help="add a series of the model with the parameters below")
+    fa.add_argument("--model", choices=("farmer", "farmer-joshi"), default="farmer",
+                    help="the simulated market: farmer (the flags below) or farmer-joshi "
+                    "(scenarios.farmer_joshi.TABLE_1, changed by --param)")
+    fa.add_argument("--param", action="append", default=None, metavar="NAME=VALUE",
+                    help="a farmer-joshi parameter, repeatable: entry=2, entry.max=3, "
+                    "lag=1:100, value_investors=600, ... (default: none, Table 1 as it is)")
     model_args(fa)
+    fa.set_defaults(defaults={dest: fa.get_default(dest) for dest in LINEAR_FLAGS})
     fa.add_argument("--steps-per-day", type=_integral(), default=1,
                     help="model steps summed into one day's return")
     fa.add_argument("--days", type=_integral(), default=None,

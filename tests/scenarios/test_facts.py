@@ -61,6 +61,13 @@ def test_table_of_a_file(tmp_path):
     (("--simulate", "--capital", "-1"), "--capital"),
     (("--simulate", "--steps-per-day", "0"), "--steps-per-day"),
     (("--seed", "-3"), "--seed"),
+    (("--simulate", "--model", "farmer-joshi", "--capital", "0.2"), "--capital"),
+    (("--simulate", "--param", "entry=2"), "--param"),
+    (("--simulate", "--model", "farmer-joshi", "--param", "entry"), "--param"),
+    (("--simulate", "--model", "farmer-joshi", "--param", "entry=x"), "--param"),
+    (("--simulate", "--model", "farmer-joshi", "--param", "bogus=1"), "--param"),
+    (("--simulate", "--model", "farmer-joshi", "--param", "exit=5"), "--param"),
+    (("--model", "farmer-joshi"), "--model"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, flag):
     proc = _run(*argv)
@@ -114,3 +121,18 @@ def test_facts_from_python_is_reproducible():
     a = facts([], simulate=params, days=1000, bootstrap=20, seed=4)
     b = facts([], simulate=params, days=1000, bootstrap=20, seed=4)
     assert a.frame().equals(b.frame())
+
+
+def test_the_threshold_market_beside_the_index_is_the_one_python_simulates():
+    proc = _run("--simulate", "--model", "farmer-joshi", "--param", "lag=1:50", "--param",
+                "entry.max=3", "--days", "1000", "--bootstrap", "5", "--seed", "2", "--json")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert list(data) == ["farmer-joshi (simulated)"]
+    ref = facts([], simulate={"lag": (1, 50), "entry.max": 3}, model="farmer-joshi",
+                days=1000, bootstrap=5, seed=2).to_dict()
+    assert data == json.loads(json.dumps(ref))
+    # The parameters were used: Table 1 itself gives another series.
+    table_1 = facts([], simulate={}, model="farmer-joshi", days=1000, bootstrap=5,
+                    seed=2).to_dict()
+    assert table_1["farmer-joshi (simulated)"] != ref["farmer-joshi (simulated)"]
