@@ -83,10 +83,7 @@ def model_keywords(model: str, params: dict) -> dict:
     entry = check_model(model)
     out: dict = {}
     for name, value in params.items():
-        key, _, kind = name.partition(".")
-        if key not in entry["keywords"]:
-            raise ValueError(f"parameters: {name!r} is not a parameter of model {model!r}; "
-                             f"known: {list(entry['keywords'])}")
+        key, kind = _split(model, name)
         if kind:
             if key not in entry["per_kind"] or kind not in KINDS:
                 raise ValueError(f"parameters: {name!r}: only {list(entry['per_kind'])} take a "
@@ -108,6 +105,17 @@ def model_keywords(model: str, params: dict) -> dict:
     return out
 
 
+def _split(model: str, name: str) -> tuple[str, str]:
+    """``("capital", "value")`` for ``"capital.value"``; a name that is not one of the
+    model's keywords is refused."""
+    key, _, suffix = name.partition(".")
+    known = check_model(model)["keywords"]
+    if key not in known:
+        raise ValueError(f"parameters: {name!r} is not a parameter of model {model!r}; "
+                         f"known: {list(known)}")
+    return key, suffix
+
+
 def _farmer_joshi_keywords(model: str, params: dict) -> dict:
     from .farmer_joshi import TABLE_1
     from .sweep import as_lag
@@ -116,10 +124,7 @@ def _farmer_joshi_keywords(model: str, params: dict) -> dict:
     out = dict(TABLE_1)
     ends: dict = {}
     for name, value in params.items():
-        key, _, end = name.partition(".")
-        if key not in entry["keywords"]:
-            raise ValueError(f"parameters: {name!r} is not a parameter of model {model!r}; "
-                             f"known: {list(entry['keywords'])}")
+        key, end = _split(model, name)
         if end:
             if key not in entry["ranges"] or end not in ENDS:
                 raise ValueError(f"parameters: {name!r}: only the ranges "
