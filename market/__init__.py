@@ -27,6 +27,7 @@ from .sampler import ActivationSampler
 #: Public names whose module is imported on first use: ``name -> submodule``.
 _LAZY = {
     "largest_lyapunov": "lyapunov",
+    "capital_curve": "lyapunov",
     "lyapunov_spectrum": "lyapunov",
     "critical_capital": "lyapunov",
     "critical_activity": "lyapunov",

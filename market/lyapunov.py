@@ -55,6 +55,9 @@ Functions
     :math:`\lambda_1` by iterating one tangent vector with the engine's own activation sampler,
     at a cost per step proportional to the number of active traders (not to ``N`` nor to
     :math:`\theta_{max}`), with a batch-means standard error.
+:func:`capital_curve`
+    :math:`\lambda_1` at several common capitals on common random numbers, the active sets
+    drawn once.
 :func:`lyapunov_spectrum`
     The leading ``k`` exponents by QR re-orthonormalisation (small dimensions).
 :func:`critical_capital`, :func:`critical_activity`
@@ -109,6 +112,7 @@ from .sampler import ActivationSampler
 
 __all__ = [
     "largest_lyapunov",
+    "capital_curve",
     "lyapunov_spectrum",
     "critical_capital",
     "critical_activity",
@@ -319,6 +323,60 @@ def _largest(population, steps, rng, transient, renormalize_every, batches, repl
     return growth_result(cum, checkpoints, ends, collapse, transient=transient, dimension=dim,
                          renormalize_every=every,
                          empty_step_probability=_empty_step_probability(pop), seed=seed)
+
+
+def capital_curve(
+    population,
+    capitals,
+    steps: int = 10**6,
+    rng=None,
+    *,
+    transient: int | None = None,
+    renormalize_every: int | None = None,
+    batches: int | None = None,
+    replay_bytes: int | None = None,
+) -> list:
+    """:math:`\\lambda_1` at each common capital of ``capitals``, on common random numbers.
+
+    Point ``j`` is ``largest_lyapunov(population with every capital = capitals[j], steps,
+    numpy.random.default_rng(seed))`` to the bit, for one ``seed``: every point sees the same
+    initial vector and the same active sets (activities do not depend on capital), so the curve
+    is smooth in ``c`` and its differences are not sampling noise. The active sets are drawn
+    once and replayed for the other points, as in :func:`critical_capital` (and with its
+    ``replay_bytes``).
+
+    Parameters
+    ----------
+    population : Population or object with a ``.population``
+        The traders; their activities, lags and coefficients are kept, their capitals replaced.
+    capitals : sequence of float
+        At least one finite capital >= 0.
+    steps, transient, renormalize_every, batches
+        As in :func:`largest_lyapunov`.
+    rng : int, numpy.random.Generator or None
+        The common seed (an int); a Generator gives one seed drawn from it; None draws one
+        from OS entropy (reported as each result's ``seed``).
+    replay_bytes : int, optional
+        As in :func:`critical_capital`.
+
+    Returns
+    -------
+    list of LyapunovResult
+        In the order of ``capitals``.
+    """
+    pop = _population(population)
+    values = np.asarray(capitals, dtype=np.float64) if not isinstance(capitals, str) else None
+    if values is None or values.ndim != 1 or values.size == 0 or not (
+            np.all(np.isfinite(values)) and np.all(values >= 0)):
+        raise ValueError(f"capitals: expected a non-empty sequence of finite numbers >= 0, "
+                         f"got {capitals!r}")
+    if isinstance(rng, np.random.Generator):
+        rng = int(rng.integers(np.iinfo(np.int64).max))
+    _, seed = _generator(rng)
+    replay = _Replay(None if replay_bytes is None
+                     else check_integer("replay_bytes", replay_bytes, 0))
+    return [_largest(replace(pop, capital=np.full(pop.n, c)), steps, seed, transient,
+                     renormalize_every, batches, replay) for c in values]
 
 
 def lyapunov_spectrum(

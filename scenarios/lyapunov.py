@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from market.io import write_frame
-from market.lyapunov import critical_activity, critical_capital, largest_lyapunov
+from market.lyapunov import capital_curve, critical_activity, critical_capital, largest_lyapunov
 from market.population import build_population
 
 from .common import (
@@ -90,6 +90,17 @@ def grid_point(nv: int, nt: int, lags: list, params: dict, kind: str, x: float, 
     return {"vary": kind, "value": float(x), "exponent": res.exponent, "stderr": res.stderr}
 
 
+def grid_capitals(nv: int, nt: int, lags: list, params: dict, caps: list, steps: int,
+                  seed: int) -> list:
+    """The capital half of the grid in one task: :func:`grid_point` at every capital, to the
+    bit, with the common seed's active sets drawn once (:func:`market.lyapunov.capital_curve`)."""
+    pop = build_population(nv, nt, lag=lags, liquidity=params["liquidity"],
+                           capital=params["capital"], activity=params["activity"])
+    return [{"vary": "capital", "value": float(x), "exponent": res.exponent,
+             "stderr": res.stderr}
+            for x, res in zip(caps, capital_curve(pop, caps, steps=steps, rng=seed))]
+
+
 def search(nv: int, nt: int, lags: list, params: dict, steps: int, rng, caps: tuple,
            acts: tuple):
     """``(c*, p*, error)`` for one lag draw: the zero crossings inside the brackets (a task)."""
@@ -129,11 +140,14 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
     draws = [lags_of(d) for d in range(lag_draws)]
     caps = np.linspace(0.5 * params["capital"], 1.5 * params["capital"], points)
     acts = np.linspace(0.5 * params["activity"], min(1.0, 1.5 * params["activity"]), points)
-    progress = bar(2 * points + lag_draws, quiet, "lyapunov", unit="task")
-    # Common random numbers along the grid: the same seed at every point.
+    progress = bar(1 + points + lag_draws, quiet, "lyapunov", unit="task")
+    # Common random numbers along the grid: the same seed at every point. Along capital the
+    # active sets are then the same, and one task draws them once for every capital.
     grid_seed = int(np.random.default_rng(draw_seeds[0]).integers(2**63 - 1))
-    tasks = [(grid_point, (nv, nt, draws[0], params, kind, float(x), steps, grid_seed))
-             for kind, values in (("capital", caps), ("activity", acts)) for x in values]
+    tasks = [(grid_capitals, (nv, nt, draws[0], params, [float(x) for x in caps], steps,
+                              grid_seed))]
+    tasks += [(grid_point, (nv, nt, draws[0], params, "activity", float(x), steps, grid_seed))
+              for x in acts]
     tasks += [(search, (nv, nt, draws[d], params, steps,
                         np.random.default_rng(draw_seeds[d].spawn(1)[0]),
                         (float(caps[0]), float(caps[-1])), (float(acts[0]), float(acts[-1]))))
@@ -141,8 +155,8 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
     done = map_tasks(executor, _call, tasks, progress)
     if progress is not None:
         progress.close()
-    rows = done[: 2 * points]
-    found = done[2 * points:]
+    rows = done[0] + done[1: 1 + points]
+    found = done[1 + points:]
     draws_ok = [d for d, (_, _, err) in enumerate(found) if err is None]
     found_c = [found[d][0] for d in draws_ok]
     found_p = [found[d][1] for d in draws_ok]

@@ -727,8 +727,8 @@ def _mixed(capital, activity=0.3, n=10):
 
 
 def _same(a, b):
-    assert a.exponent == b.exponent and a.stderr == b.stderr
-    assert np.array_equal(a.batch_exponents, b.batch_exponents)
+    assert np.array_equal([a.exponent, a.stderr], [b.exponent, b.stderr], equal_nan=True)
+    assert np.array_equal(a.batch_exponents, b.batch_exponents, equal_nan=True)
 
 
 def test_replayed_active_sets_give_the_sampled_result_to_the_bit():
@@ -819,3 +819,27 @@ def test_critical_capital_is_the_same_with_and_without_replay(monkeypatch):
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="replay_bytes"):
             critical_capital(10, 10, 0.3, (1, 4), replay_bytes=bad, **args)
+
+
+def test_capital_curve_is_largest_lyapunov_at_each_capital_on_one_seed():
+    from market.lyapunov import capital_curve
+
+    base = _mixed(0.2)
+    caps = [0.1, 0.25, 0.0, 0.4]
+    curve = capital_curve(base, caps, 4000, rng=11)
+    for c, res in zip(caps, curve):
+        _same(res, largest_lyapunov(_mixed(c), 4000, rng=11))
+        assert res.seed == 11
+    assert curve[2].exponent == -math.inf  # capital 0: nothing moves
+    assert [r.exponent for r in capital_curve(base, caps, 4000, rng=11, replay_bytes=0)] \
+        == [r.exponent for r in curve]
+    # A Generator gives one seed, drawn from it; None a fresh one, reported.
+    g = np.random.default_rng(3)
+    seed = int(np.random.default_rng(3).integers(np.iinfo(np.int64).max))
+    _same(capital_curve(base, [0.25], 4000, rng=g)[0],
+          largest_lyapunov(_mixed(0.25), 4000, rng=seed))
+    fresh = capital_curve(base, [0.25, 0.3], 2000)
+    assert fresh[0].seed == fresh[1].seed is not None
+    for bad in ([], [0.1, -0.1], [np.nan], "0.1", [[0.1]]):
+        with pytest.raises(ValueError, match="capitals"):
+            capital_curve(base, bad, 1000, rng=1)
