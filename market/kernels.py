@@ -79,6 +79,44 @@ def sample_active(rng, members, bin_ptr, bin_rate, accept, out):
 
 
 @nb.njit(cache=True)
+def sample_stream(stream, cursor, members, bin_ptr, bin_rate, out):
+    """:func:`sample_active` for a plan without thinning draws, its exponentials read from
+    ``stream[cursor:]`` instead of drawn: the same active set as from a generator whose next
+    exponentials are those. Returns ``(k, cursor after)``, the cursor -1 if the stream ran
+    out (``out`` is then incomplete)."""
+    k = 0
+    for b in range(bin_rate.size):
+        lo = bin_ptr[b]
+        hi = bin_ptr[b + 1]
+        c = bin_rate[b]
+        if c == ALWAYS:
+            for j in range(lo, hi):
+                out[k] = members[j]
+                k += 1
+            continue
+        pos = lo - 1
+        while True:
+            if cursor == stream.size:
+                return k, -1
+            skip = stream[cursor] * c
+            cursor += 1
+            if skip >= hi - 1 - pos:
+                break
+            pos += 1 + int(skip)
+            out[k] = members[pos]
+            k += 1
+    return k, cursor
+
+
+@nb.njit(cache=True)
+def fill_exponentials(rng, out):
+    """``out[j] = rng.standard_exponential()`` in order: the numbers of numpy's
+    ``rng.standard_exponential(out.size)``, at the compiled sampler's cost per draw."""
+    for j in range(out.size):
+        out[j] = rng.standard_exponential()
+
+
+@nb.njit(cache=True)
 def active_capital_draws(rng, members, bin_ptr, bin_rate, accept, alpha, n_samples, out, buf):
     """``out[j]`` = sum of ``alpha`` over the active set of draw ``j`` (for ``analysis.kesten``)."""
     for j in range(n_samples):
@@ -544,8 +582,8 @@ MAX_TOTAL_ALPHA = 1e200
 #: ``A_n(theta_max) = 0``, leaves such a rounding-level residue): its ``log |R_jj|`` is -inf.
 SINGULAR_RTOL = 64 * np.finfo(np.float64).eps
 #: ``replay_mode`` of :func:`largest_exponent_kernel`: draw the active sets, draw and keep
-#: them, or read kept ones.
-SAMPLE, RECORD, REPLAY = 0, 1, 2
+#: them, read kept ones, or sample them from given exponentials.
+SAMPLE, RECORD, REPLAY, STREAM = 0, 1, 2, 3
 
 
 @nb.njit(cache=True)
@@ -587,7 +625,7 @@ def _renormalise(buf, head, log_total):
 @nb.njit(cache=True)
 def largest_exponent_kernel(
     rng, members, bin_ptr, bin_rate, accept, w_r, w_lag, lag, x0, transient, checkpoints,
-    replay_mode, replay_ptr, replay_rows
+    replay_mode, replay_ptr, replay_rows, stream
 ):
     """Iterate one tangent vector and record its accumulated log growth.
 
@@ -620,14 +658,19 @@ def largest_exponent_kernel(
         renormalised after each.
     replay_mode : int
         :data:`SAMPLE` (draw the active sets), :data:`RECORD` (draw them and keep them in
-        ``replay_ptr`` and ``replay_rows``) or :data:`REPLAY` (read them from there, drawing
-        nothing: ``rng`` is left untouched).
+        ``replay_ptr`` and ``replay_rows``), :data:`REPLAY` (read them from there, drawing
+        nothing: ``rng`` is left untouched) or :data:`STREAM` (sample them with the
+        exponentials of ``stream`` instead of drawing them, :func:`sample_stream`; for a plan
+        without thinning draws; ``rng`` is left untouched).
     replay_ptr : ndarray of int64, shape (transient + total + 1,)
         The active set of step ``s`` (1-based) is ``replay_rows[replay_ptr[s - 1]:
         replay_ptr[s]]``, in the sampler's order. Unused (any size) with :data:`SAMPLE`.
     replay_rows : ndarray of int32
         The rows. A recording that does not fit stops recording (the iteration goes on,
         sampled as with :data:`SAMPLE`) and is reported by ``recorded``.
+    stream : ndarray of float64
+        With :data:`STREAM`, the exponentials that ``rng`` would draw next, in order. Unused
+        (any size) otherwise.
 
     Returns
     -------
@@ -639,13 +682,15 @@ def largest_exponent_kernel(
         zero, or -1.
     recorded : int
         With :data:`RECORD`, the number of steps whose active sets were all kept (the whole
-        run unless the rows ran out, or the vector collapsed first); 0 otherwise.
+        run unless the rows ran out, or the vector collapsed first); with :data:`STREAM`, the
+        number of exponentials read, or -1 if ``stream`` ran out (the other results are then
+        meaningless: run again with :data:`SAMPLE`); 0 otherwise.
 
     Notes
     -----
-    Replaying only changes where the active sets come from: the arithmetic is the same code on
-    the same rows in the same order, so a replay returns to the bit what sampling from the
-    recorded run's generator returns (``tests/market/test_lyapunov.py``).
+    Replaying and streaming only change where the active sets come from: the arithmetic is the
+    same code on the same rows in the same order, so both return to the bit what sampling from
+    the generator returns (``tests/market/test_lyapunov.py``).
     """
     d = x0.size
     buf = x0.copy()
@@ -653,8 +698,10 @@ def largest_exponent_kernel(
     active = np.empty(members.size, dtype=np.int32)
     recording = replay_mode == RECORD
     replaying = replay_mode == REPLAY
+    streaming = replay_mode == STREAM
     recorded = 0
     used = 0
+    cursor = 0
     cum = np.full(checkpoints.size, -math.inf)
     log_total = 0.0
     run = 0
@@ -670,6 +717,12 @@ def largest_exponent_kernel(
             rows = replay_rows
             first = replay_ptr[step - 1]
             k = replay_ptr[step] - first
+        elif streaming:
+            rows = active
+            first = 0
+            k, cursor = sample_stream(stream, cursor, members, bin_ptr, bin_rate, active)
+            if cursor < 0:
+                return cum, -1, -1
         else:
             rows = active
             first = 0
@@ -711,7 +764,7 @@ def largest_exponent_kernel(
         if step == transient or step == next_ck or abs(new) > BIG or run >= d:
             log_total, run = _renormalise(buf, head, log_total)
             if run < 0:
-                return cum, step, recorded
+                return cum, step, cursor if streaming else recorded
             if step == transient:
                 log_total = 0.0
             if step == next_ck:
@@ -719,7 +772,7 @@ def largest_exponent_kernel(
                 ck += 1
                 if ck < checkpoints.size:
                     next_ck = transient + checkpoints[ck]
-    return cum, -1, recorded
+    return cum, -1, cursor if streaming else recorded
 
 
 @nb.njit(cache=True)

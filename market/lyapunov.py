@@ -104,11 +104,13 @@ from .kernels import (
     RECORD,
     REPLAY,
     SAMPLE,
+    STREAM,
+    fill_exponentials,
     largest_exponent_kernel,
     spectrum_kernel,
 )
 from .population import Population, build_population
-from .sampler import ActivationSampler
+from .sampler import ALWAYS, ActivationSampler
 
 __all__ = [
     "largest_lyapunov",
@@ -301,25 +303,18 @@ def _largest(population, steps, rng, transient, renormalize_every, batches, repl
     x0 = rng.standard_normal(dim)
     x0 /= np.linalg.norm(x0)
     total = transient + int(checkpoints[-1])
-    mode, ptr, rows = SAMPLE, _NO_PTR, _NO_ROWS
+    mode, ptr, rows, stream = SAMPLE, _NO_PTR, _NO_ROWS, _NO_STREAM
     if replay is not None:
-        mode, ptr, rows = replay.plan(pop, rng, total)
-    cum, collapse, recorded = largest_exponent_kernel(
-        rng,
-        sampler.members,
-        sampler.bin_ptr,
-        sampler.bin_rate,
-        sampler.accept,
-        *_tangent_arrays(pop),
-        x0,
-        transient,
-        checkpoints,
-        mode,
-        ptr,
-        rows,
-    )
+        mode, ptr, rows, stream = replay.plan(pop, rng, total, sampler)
+    weights = _tangent_arrays(pop)
+    plan = (sampler.members, sampler.bin_ptr, sampler.bin_rate, sampler.accept)
+    cum, collapse, count = largest_exponent_kernel(
+        rng, *plan, *weights, x0, transient, checkpoints, mode, ptr, rows, stream)
     if mode == RECORD:
-        replay.recorded(recorded == total)
+        replay.recorded(count == total)
+    elif mode == STREAM and count < 0:  # more exponentials than the margin allowed for
+        cum, collapse, _ = largest_exponent_kernel(
+            rng, *plan, *weights, x0, transient, checkpoints, SAMPLE, ptr, rows, stream)
     return growth_result(cum, checkpoints, ends, collapse, transient=transient, dimension=dim,
                          renormalize_every=every,
                          empty_step_probability=_empty_step_probability(pop), seed=seed)
@@ -514,6 +509,13 @@ REPLAY_MAX_BYTES = 2**29
 
 _NO_PTR = np.zeros(1, dtype=np.int64)
 _NO_ROWS = np.zeros(1, dtype=np.int32)
+_NO_STREAM = np.zeros(1, dtype=np.float64)
+
+
+def _margin(mean: float) -> int:
+    """Room for a count of independent Bernoulli events (variance below the mean) of this
+    mean: eight standard deviations and a little more."""
+    return int(mean + 8.0 * math.sqrt(mean) + 1024)
 
 
 class _Replay:
@@ -533,21 +535,19 @@ class _Replay:
         self.ptr = self.rows = None
         self.pending = None
 
-    def plan(self, pop: Population, rng, total: int):
-        """``(mode, ptr, rows)`` for the kernel: replay if the sets are kept for this key,
-        else record them if they fit in ``max_bytes``, else sample."""
+    def plan(self, pop: Population, rng, total: int, sampler=None):
+        """``(mode, ptr, rows, stream)`` for the kernel: replay if the sets are kept for this
+        key, else record them if they fit in ``max_bytes``, else sample."""
         key = (pop.activity.tobytes(), total, repr(rng.bit_generator.state))
         if self.key == key:
-            return REPLAY, self.ptr, self.rows
-        mean = total * float(np.sum(pop.activity))
-        # The activations are a sum of independent Bernoulli draws: variance below the mean.
-        room = int(mean + 8.0 * math.sqrt(mean) + 1024)
+            return REPLAY, self.ptr, self.rows, _NO_STREAM
+        room = _margin(total * float(np.sum(pop.activity)))
         if pop.n >= 2**31 or 4 * room + 8 * (total + 1) > self.max_bytes:
-            return SAMPLE, _NO_PTR, _NO_ROWS
+            return SAMPLE, _NO_PTR, _NO_ROWS, _NO_STREAM
         ptr = np.zeros(total + 1, dtype=np.int64)
         rows = np.empty(room, dtype=np.int32)
         self.pending = (key, ptr, rows)
-        return RECORD, ptr, rows
+        return RECORD, ptr, rows, _NO_STREAM
 
     def recorded(self, complete: bool) -> None:
         """Keep the sets just recorded if every step's set was (no collapse, enough room)."""
@@ -557,12 +557,59 @@ class _Replay:
             self.key, self.ptr, self.rows = key, ptr, rows
 
 
+class _Stream:
+    """The exponentials that one generator state draws next, kept for the evaluations of a
+    search over activities.
+
+    Every evaluation of lambda_1(p) restarts the same seed, so the sampler's exponentials are
+    the same numbers whatever ``p``; only how many a run uses changes with ``p`` (about one
+    per activation and one per step). For a plan without thinning draws (a common activity
+    has none) the kernel can read them instead of drawing them
+    (:func:`market.kernels.sample_stream`) and sample the same active sets, so the search
+    returns the same result to the bit. The numbers are drawn from a copy of the generator
+    (:func:`market.kernels.fill_exponentials`), as many as the evaluation at hand may need, and
+    kept while they fit in ``max_bytes`` (8 bytes each); an evaluation needing more draws its
+    own.
+    """
+
+    def __init__(self, max_bytes: int | None = None):
+        self.max_bytes = REPLAY_MAX_BYTES if max_bytes is None else max_bytes
+        self.key = None
+        self.values = _NO_STREAM[:0]
+        self.source = None
+
+    def plan(self, pop: Population, rng, total: int, sampler):
+        """``(mode, ptr, rows, stream)`` for the kernel: stream if the plan makes exponential
+        draws only and the draws it may need fit in ``max_bytes``, else sample."""
+        sampled = sampler.bin_rate != ALWAYS
+        if not np.all(sampler.accept >= 1.0) or not np.any(sampled):
+            return SAMPLE, _NO_PTR, _NO_ROWS, _NO_STREAM
+        # One exponential per activation and one ending each sampled bin, at every step.
+        p = pop.activity
+        need = _margin(total * (float(np.sum(p[p < 1.0])) + int(np.sum(sampled))))
+        if 8 * need > self.max_bytes:
+            return SAMPLE, _NO_PTR, _NO_ROWS, _NO_STREAM
+        key = (total, repr(rng.bit_generator.state))
+        if key != self.key:
+            self.key = key
+            self.values = _NO_STREAM[:0]
+            self.source = np.random.Generator(type(rng.bit_generator)())
+            self.source.bit_generator.state = rng.bit_generator.state
+        if self.values.size < need:
+            values = np.empty(need)
+            values[: self.values.size] = self.values
+            fill_exponentials(self.source, values[self.values.size:])
+            self.values = values
+        return STREAM, _NO_PTR, _NO_ROWS, self.values
+
+
 def _critical(name, make, default_bracket, bracket, steps, rng, xtol, slope_step, lo_limit,
               hi_limit, kwargs, replay=None):
     """Draw the common seed once, then find where lambda_1 of ``make(x)`` crosses zero.
 
-    ``replay`` (a :class:`_Replay`) keeps the active sets of the common seed when they are the
-    same at every ``x`` (a search over capitals; over activities they differ)."""
+    ``replay`` keeps what every evaluation would draw again: the active sets of the common
+    seed over capitals (:class:`_Replay`), its exponentials over activities
+    (:class:`_Stream`)."""
     seed = int(rng.integers(np.iinfo(np.int64).max))
 
     def exponent_at(x):
@@ -695,6 +742,7 @@ def critical_activity(
     batches: int | None = None,
     renormalize_every: int | None = None,
     slope_step: float = 0.05,
+    replay_bytes: int | None = None,
 ) -> CriticalPointResult:
     """The common activity ``p`` at which the largest Lyapunov exponent is zero.
 
@@ -708,6 +756,13 @@ def critical_activity(
     activity in ``(0, 1]``). The first argument may be a Population or model, as for
     :func:`critical_capital` (its traders keep their capital). Other parameters are as in
     :func:`critical_capital`; ``.activity`` (also ``.value``) of the result is ``p*``.
+
+    Every evaluation restarts the common seed, so the sampler's exponentials are the same
+    numbers at every ``p`` (only how many a run uses changes): the search draws them once, as
+    many as the evaluation at hand needs (8 bytes each, within ``replay_bytes``: about 0.4 GB
+    for the paper's critical market at p = 0.01 over 5 x 10^5 steps), and the evaluations
+    read them instead of drawing them, with the same result to the bit. An evaluation that
+    would need more (large ``p``; at ``p = 1`` there is nothing to draw) draws its own.
     """
     rng, _ = _generator(rng)
     base = _base_population("critical_activity", n_value, n_trend, "capital", capital, lag,
@@ -737,8 +792,10 @@ def critical_activity(
             f"activity: lambda_1 is still non-negative at p = {lo * 4:.3g}; no sign change found"
         )
 
+    stream = _Stream(None if replay_bytes is None
+                     else check_integer("replay_bytes", replay_bytes, 0))
     return _critical("activity", make, default_bracket, bracket, steps, rng, xtol, slope_step,
                      0.0, 1.0, dict(transient=transient, batches=batches,
-                                   renormalize_every=renormalize_every))
+                                   renormalize_every=renormalize_every), stream)
 
 

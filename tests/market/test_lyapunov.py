@@ -768,7 +768,8 @@ def test_a_recording_without_room_samples_on_and_is_not_kept():
     def run(mode, ptr, rows):
         return kernels.largest_exponent_kernel(
             np.random.default_rng(4), sampler.members, sampler.bin_ptr, sampler.bin_rate,
-            sampler.accept, *lyap._tangent_arrays(pop), x0, 50, checkpoints, mode, ptr, rows)
+            sampler.accept, *lyap._tangent_arrays(pop), x0, 50, checkpoints, mode, ptr, rows,
+            lyap._NO_STREAM)
 
     cum, collapse, recorded = run(kernels.SAMPLE, lyap._NO_PTR, lyap._NO_ROWS)
     assert collapse == -1 and recorded == 0
@@ -803,7 +804,7 @@ def test_critical_capital_is_the_same_with_and_without_replay(monkeypatch):
     kernel = lyap.largest_exponent_kernel
 
     def spy(*a):
-        modes.append(a[-3])
+        modes.append(a[-4])
         return kernel(*a)
 
     monkeypatch.setattr(lyap, "largest_exponent_kernel", spy)
@@ -843,3 +844,59 @@ def test_capital_curve_is_largest_lyapunov_at_each_capital_on_one_seed():
     for bad in ([], [0.1, -0.1], [np.nan], "0.1", [[0.1]]):
         with pytest.raises(ValueError, match="capitals"):
             capital_curve(base, bad, 1000, rng=1)
+
+
+
+def test_streamed_exponentials_give_the_sampled_result_to_the_bit(monkeypatch):
+    import market.kernels as kernels
+    import market.lyapunov as lyap
+
+    modes = []
+    kernel = lyap.largest_exponent_kernel
+
+    def spy(*a):
+        modes.append(a[-4])
+        return kernel(*a)
+
+    monkeypatch.setattr(lyap, "largest_exponent_kernel", spy)
+    stream = lyap._Stream()
+    for p in (0.3, 0.1, 0.5, 1.0):  # growing, shrinking, growing again; p = 1 draws nothing
+        modes.clear()
+        rng = np.random.default_rng(9)
+        via = lyap._largest(_mixed(0.25, p), 5000, rng, None, None, None, stream)
+        _same(via, largest_lyapunov(_mixed(0.25, p), 5000, rng=np.random.default_rng(9)))
+        assert modes[0] == (kernels.SAMPLE if p == 1.0 else kernels.STREAM)
+    # More distinct activities than exact bins: thinning draws, so sampled, not streamed.
+    many = build_population(40, 0, capital=0.05, activity=list(np.linspace(0.1, 0.5, 40)))
+    reference = largest_lyapunov(many, 3000, rng=np.random.default_rng(2))
+    modes.clear()
+    _same(lyap._largest(many, 3000, np.random.default_rng(2), None, None, None, stream),
+          reference)
+    assert modes == [kernels.SAMPLE]
+    # A stream too short for the run: the kernel says so, and the run is sampled instead.
+    short = lyap._Stream()
+    reference = largest_lyapunov(_mixed(0.25), 5000, rng=np.random.default_rng(9))
+    monkeypatch.setattr(lyap, "_margin", lambda mean: int(mean) // 2)
+    modes.clear()
+    _same(lyap._largest(_mixed(0.25), 5000, np.random.default_rng(9), None, None, None, short),
+          reference)
+    assert modes == [kernels.STREAM, kernels.SAMPLE]
+
+
+def test_critical_activity_is_the_same_with_and_without_the_stream():
+    args = dict(steps=20_000, rng=5, bracket=(0.1, 0.9))
+    kept = critical_activity(10, 10, 0.2, (1, 4), **args)
+    drawn = critical_activity(10, 10, 0.2, (1, 4), replay_bytes=0, **args)
+    assert kept.to_dict() == drawn.to_dict()
+    with pytest.raises(ValueError, match="replay_bytes"):
+        critical_activity(10, 10, 0.2, (1, 4), replay_bytes=-1, **args)
+
+
+def test_fill_exponentials_draws_numpys_numbers_and_advances_the_generator_alike():
+    from market.kernels import fill_exponentials
+
+    out = np.empty(50_001)
+    g, h = np.random.default_rng(4), np.random.default_rng(4)
+    fill_exponentials(g, out)
+    assert np.array_equal(out, h.standard_exponential(out.size))
+    assert g.bit_generator.state == h.bit_generator.state
