@@ -9,7 +9,10 @@ imports mesa-frames when run, so it can time the mesa-frames model in such a ven
 
     python -m scenarios.bench.mesa_frames_market 10000 2000   # traders, steps
 
-It prints microseconds a step (median of three runs). The market is the paper's critical
+It prints microseconds a step (median of three runs, with their range), and beside it, timed
+in the same process and interleaved with it, the same market (same ``n``, capital, activity
+and lags law) on this package's compiled and agent engines (``market.FarmerModel``), with the
+ratios. The market is the paper's critical
 population (half value investors, half trend followers of lags uniform on 1..100, capital c
 and activity p), with the same order rules and impact function as ``docs/model.md``; its
 activity draws are one uniform number per trader and step (the natural vectorised Bernoulli),
@@ -28,8 +31,12 @@ import numpy as np
 __all__ = ["build", "time_steps"]
 
 
-def build(n: int, capital: float = 0.08, activity: float = 0.01, seed: int = 1):
-    """A mesa-frames model of ``n`` traders (half of each kind), as its users write models."""
+def build(n: int, capital: float | None = None, activity: float = 0.01, seed: int = 1):
+    """A mesa-frames model of ``n`` traders (half of each kind), as its users write models.
+
+    ``capital`` defaults to ``800 / n`` (0.08 at 10^4 traders): the expected active capital,
+    and so the distance to the critical point, is then the same at every ``n``."""
+    capital = 800.0 / n if capital is None else capital
     import polars as pl
     from mesa_frames import AgentSetPolars, ModelDF
 
@@ -101,7 +108,41 @@ def time_steps(n: int, steps: int, repeats: int = 3) -> float:
     return statistics.median(times)
 
 
+def _engine_steps(n: int, steps: int, engine: str, activity: float = 0.01,
+                  seed: int = 1) -> float:
+    """Microseconds a step of the same market on one of this package's engines."""
+    from market import FarmerModel
+
+    capital = 800.0 / n
+    model = FarmerModel(n // 2, n - n // 2, capital=capital, activity=activity, lag=(1, 100),
+                        rng=seed)
+    model.run(1, engine=engine, progress=False)  # compilation or cache load outside the timing
+    t0 = time.perf_counter()
+    model.run(steps - 1, engine=engine, progress=False)
+    return (time.perf_counter() - t0) / (steps - 1) * 1e6
+
+
+def compare(n: int, steps: int, repeats: int = 3, engine_steps: int | None = None) -> dict:
+    """Median and range of microseconds a step for mesa-frames and both engines, interleaved
+    (one repeat of each in turn), and the ratios of the medians."""
+    engine_steps = max(steps, 100 * steps if engine_steps is None else engine_steps)
+    times = {"mesa-frames": [], "agents": [], "compiled": []}
+    for _ in range(repeats):
+        times["mesa-frames"].append(time_steps(n, steps, repeats=1))
+        times["agents"].append(_engine_steps(n, max(steps, 10 * steps), "agents"))
+        times["compiled"].append(_engine_steps(n, engine_steps, "compiled"))
+    out = {name: (statistics.median(v), min(v), max(v)) for name, v in times.items()}
+    for name in ("agents", "compiled"):
+        out[f"mesa-frames / {name}"] = out["mesa-frames"][0] / out[name][0]
+    return out
+
+
 if __name__ == "__main__":
     traders = int(sys.argv[1]) if len(sys.argv) > 1 else 10_000
     count = int(sys.argv[2]) if len(sys.argv) > 2 else 1_000
-    print(f"mesa-frames {traders} traders: {time_steps(traders, count):.1f} us/step")
+    result = compare(traders, count)
+    for name in ("mesa-frames", "agents", "compiled"):
+        med, lo, hi = result[name]
+        print(f"{name:<12} {traders} traders: {med:10.2f} us/step [{lo:.2f}-{hi:.2f}]")
+    for name in ("agents", "compiled"):
+        print(f"mesa-frames / {name}: {result[f'mesa-frames / {name}']:.1f}x")
