@@ -13,7 +13,9 @@ On ``n`` Student-t(3) returns (fat tails with index 3, as the paper's critical r
 - ``market.lyapunov.critical_capital`` on the same population with ``n / 20`` steps per
   evaluation (5 x 10^5, as the paper's lyapunov scenario) in the bracket (0.04, 0.12), twice:
   with the common seed's active sets kept and replayed (the default), and drawn afresh at
-  every evaluation (``replay_bytes=0``); same result to the bit, no target.
+  every evaluation (``replay_bytes=0``); same result to the bit, no target;
+- ``market.lyapunov.critical_activity`` likewise in the bracket (0.005, 0.015), with the
+  common seed's exponentials kept (the default) and drawn at every evaluation.
 
 Each function is called once to warm up (numba compilation or cache load, first-touch page
 faults); that call is reported as ``first_seconds`` and left out of the statistics. Then it is
@@ -104,7 +106,7 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
         log_spaced_taus,
     )
     from analysis.tails import alternative_hill
-    from market.lyapunov import critical_capital, largest_lyapunov
+    from market.lyapunov import critical_activity, critical_capital, largest_lyapunov
     from market.population import as_generator, build_population
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 10 * ACF_LAGS:
@@ -145,6 +147,13 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
             f"critical_capital, {label}", search_steps, None,
             lambda budget=budget: critical_capital(population, steps=search_steps, rng=seed,
                                                    bracket=(0.04, 0.12), replay_bytes=budget),
+            repeats, default=DEFAULT_LYAPUNOV_STEPS // 2))
+    for label, budget in (("exponentials kept", None), ("drawn at every evaluation", 0)):
+        rows.append(_measure(
+            f"critical_activity, {label}", search_steps, None,
+            lambda budget=budget: critical_activity(population, steps=search_steps, rng=seed,
+                                                    bracket=(0.005, 0.015),
+                                                    replay_bytes=budget),
             repeats, default=DEFAULT_LYAPUNOV_STEPS // 2))
     return rows
 
