@@ -501,10 +501,12 @@ def _base_population(function, market, n_trend, name, fixed, lag, liquidity, rng
                             liquidity=1.0 if liquidity is None else liquidity, rng=rng)
 
 
-#: Most bytes that :func:`critical_capital` keeps of the active sets of its common seed (see
-#: :class:`_Replay`): 4 bytes per activation plus 8 per step. The paper's critical market (10^4
-#: traders at p = 0.01) over 5 x 10^5 steps needs about 0.2 GB. A search that would need more
-#: draws the sets afresh at every evaluation, with the same result.
+#: Most bytes that :func:`critical_capital` and :func:`capital_curve` keep of the active sets
+#: of their common seed (:class:`_Replay`: 4 bytes per activation plus 8 per step), and
+#: :func:`critical_activity` of its exponentials (:class:`_Stream`: 8 bytes per activation and
+#: per step). The paper's critical market (10^4 traders at p = 0.01) over 5 x 10^5 steps needs
+#: about 0.2 GB and 0.4 GB. An evaluation that would need more draws its own, with the same
+#: result.
 REPLAY_MAX_BYTES = 2**29
 
 _NO_PTR = np.zeros(1, dtype=np.int64)
