@@ -297,9 +297,15 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             c = bin_rate[b]
             base = plan.first[b]  # >= 0: the bin's members are the rows base, base + 1, ...
             if c == ALWAYS:
-                for pos in range(lo, hi):
-                    active[k] = members[pos]
-                    k += 1
+                # Indices cast to unsigned here and below: numba adds, for every signed
+                # index, code that wraps a negative one around, and these are never negative.
+                if base >= 0:
+                    for t in range(hi - lo):
+                        active[nb.uint64(k + t)] = base + t
+                else:
+                    for t in range(hi - lo):
+                        active[nb.uint64(k + t)] = members[nb.uint64(lo + t)]
+                k += hi - lo
                 continue
             exact = plan.exact[b]
             pos = lo - 1
@@ -330,8 +336,8 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         if has_declared:
             view = RuleMarket(n, price, value, r, eta, series.price, series.value, ret_s, rng)
         for j in range(k):
-            i = active[j]
-            sid = int(rec[i, _STRATEGY])
+            i = nb.uint64(active[j])
+            sid = nb.uint64(int(rec[i, _STRATEGY]))
             c_i = rec[i, _CAPITAL]
             if has_declared and declared[sid]:
                 omega = 0.0 if c_i == 0.0 else position_order(sid, i, rec, ext, view, c_i)
@@ -366,7 +372,7 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         price = price + r
         value = value + eta
         for j in range(k):
-            book_fill(rec, active[j], orders[j], price, step)
+            book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
         capital.maker[0] += net * price
         series.price[n] = price
         series.value[n] = value
