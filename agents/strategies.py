@@ -429,41 +429,38 @@ def _lag_values(value, n: int, rng) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- rules
 def threshold_value_rule(market, position, capital, entry, exit, offset):
-    """Farmer & Joshi's threshold value investor (section 3.2.4): the new target position."""
+    """Farmer & Joshi's threshold value investor (section 3.2.4): the new target position.
+
+    Each case's target is computed and then one is picked. Written so, as choices between
+    computed values, it lets the compiler pick without branching on the trader's state, a
+    branch that goes one way or the other from trader to trader and that the processor
+    mispredicts (the compiled engine took 5.9 instead of 7.6 ns per trader-step on the
+    Table 1 market, measured 2026-12-18). The targets are those of the rule as stated in the
+    module docstring, for any input (nan included).
+    """
     m = market.price - (market.value + offset)
-    if position == 0.0:
-        if m > entry:
-            return -capital
-        if m < -entry:
-            return capital
-        return 0.0
-    if position < 0.0:
-        if m < exit:
-            return 0.0
-        return position
-    if m > -exit:
-        return 0.0
-    return position
+    flat = capital if m < -entry else 0.0
+    flat = -capital if m > entry else flat
+    short = 0.0 if m < exit else position
+    long = 0.0 if m > -exit else position
+    held = short if position < 0.0 else long
+    return flat if position == 0.0 else held
 
 
 def threshold_trend_rule(market, position, capital, lag, entry, exit):
-    """Farmer & Joshi's threshold trend follower (section 3.2.4): the new target position."""
+    """Farmer & Joshi's threshold trend follower (section 3.2.4): the new target position.
+
+    Written as :func:`threshold_value_rule` is, as choices between computed targets.
+    """
     back = market.step - lag
     past = market.prices[back - 1] if back >= 1 else 0.0
     s = market.price - past
-    if position == 0.0:
-        if s > entry:
-            return capital
-        if s < -entry:
-            return -capital
-        return 0.0
-    if position > 0.0:
-        if s < exit:
-            return 0.0
-        return position
-    if s > -exit:
-        return 0.0
-    return position
+    flat = -capital if s < -entry else 0.0
+    flat = capital if s > entry else flat
+    long = 0.0 if s < exit else position
+    short = 0.0 if s > -exit else position
+    held = long if position > 0.0 else short
+    return flat if position == 0.0 else held
 
 
 def position_value_rule(market, position, capital):

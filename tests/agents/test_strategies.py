@@ -154,3 +154,46 @@ def test_declaration_is_json_data():
     assert d["parameters"] == ["lag", "entry", "exit"] and d["state"] == []
     assert d["kind"] == "trend" and d["output"] == "position" and d["coefficients"] is None
     assert d["rule"] == "agents.strategies:threshold_trend_rule"
+
+
+def _value_rule_as_stated(m, position, capital, entry, exit_):
+    if position == 0.0:
+        if m > entry:
+            return -capital
+        if m < -entry:
+            return capital
+        return 0.0
+    if position < 0.0:
+        return 0.0 if m < exit_ else position
+    return 0.0 if m > -exit_ else position
+
+
+def _trend_rule_as_stated(s, position, capital, entry, exit_):
+    if position == 0.0:
+        if s > entry:
+            return capital
+        if s < -entry:
+            return -capital
+        return 0.0
+    if position > 0.0:
+        return 0.0 if s < exit_ else position
+    return 0.0 if s > -exit_ else position
+
+
+EDGES = (0.0, -0.0, 0.5, -0.5, 0.1, -0.1, 0.3, -0.3, 0.7, -0.7, np.inf, -np.inf, np.nan)
+
+
+def _same(a, b):
+    return np.float64(a).tobytes() == np.float64(b).tobytes()
+
+
+@pytest.mark.parametrize("position", [0.0, -0.0, 1.0, -1.0, 0.25, np.nan, np.inf])
+def test_threshold_rules_give_the_stated_targets_to_the_bit_on_every_edge(position):
+    # The rules pick between computed targets (no if-chain); every signal at and around the
+    # thresholds T = 0.5, tau = -0.1 (and 0, +-inf, nan) gives what the if-chain gives.
+    for m in EDGES:
+        got = threshold_value_rule(state(price=m, value=0.0), position, 1.0, 0.5, -0.1, 0.0)
+        assert _same(got, _value_rule_as_stated(m, position, 1.0, 0.5, -0.1)), (m, got)
+        market = state(price=m, step=5, prices=[0.0, 0.0, 0.0, 0.0, m])
+        got = threshold_trend_rule(market, position, 1.0, 2, 0.5, -0.1)
+        assert _same(got, _trend_rule_as_stated(m, position, 1.0, 0.5, -0.1)), (m, got)
