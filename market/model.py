@@ -585,8 +585,8 @@ class FarmerModel(mesa.Model):
             # sampler and the per-trader calls below (tested to the bit).
             col = self.datacollector.array
             k, net = batch(rng, sampler.members, sampler.bin_ptr, sampler.bin_rate,
-                           sampler.accept, buf, book.rec, book.coef, book.ext, book.declared,
-                           n, self.price, self.value, self.ret, self.eta, col("price"),
+                           sampler.accept, buf, book.rec, book.coef, book.ext, n,
+                           self.price, self.value, self.ret, self.eta, col("price"),
                            col("value"), col("ret"), out)
             rows = buf[:k]
             orders = out[:k]

@@ -6,7 +6,8 @@ function compiled by numba, inlined in its market kernel. How the kernel finds t
 For the set of declared strategy classes in a market (with their strategy ids), this module
 writes one small Python module, ``market_<digest>.py``, into a cache folder and imports it. The
 module imports each class's rule by ``module:qualname``, compiles it (``numba.njit(cache=True,
-inline="always")``), defines ``position_order(sid, ...)``, an ``if sid == ...`` chain that
+inline="always")``), defines ``declared_strategy(sid)`` (whether ``sid`` is one of them, as
+comparisons with the ids) and ``position_order(sid, ...)``, an ``if sid == ...`` chain that
 unpacks the trader's fields from the book, calls its rule and stores its new state, and then
 holds the sources of :func:`market.kernels.run_market` and :func:`market.kernels.rule_orders`
 (the agent engine's batch of one step's orders) themselves, which call that
@@ -113,7 +114,8 @@ def kernel_source(strategies) -> str:
     ]
     copied = (kernels.run_market.py_func, kernels.rule_orders.py_func)
     shared = sorted({name for func in copied for name in func.__code__.co_names
-                     if name in vars(kernels) and name != "position_order"})
+                     if name in vars(kernels)
+                     and name not in ("position_order", "declared_strategy")})
     lines.append("from market.kernels import " + ", ".join(shared))
     lines.append("")
     branches = []
@@ -135,7 +137,10 @@ def kernel_source(strategies) -> str:
         body.append(f"    return {value} - x" if cls.output == "position"
                     else f"    return {value} + 0.0")
         branches.extend(body)
+    test = " or ".join(f"sid == {sid}" for sid, _ in strategies)
     lines += ["", "", "@nb.njit(cache=True, inline='always')",
+              "def declared_strategy(sid):", f"    return {test}",
+              "", "", "@nb.njit(cache=True, inline='always')",
               "def position_order(sid, i, rec, ext, market, capital):",
               textwrap.indent("\n".join(branches), "    "), "    return 0.0", "", ""]
     for func in copied:
