@@ -293,6 +293,24 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             has_declared = True
     # Before the first step, so that the record has one type for the whole function.
     view = RuleMarket(start, price, value, r, eta, series.price, series.value, ret_s, rng)
+    # A first bin of always-active traders is the same prefix of the active set at every
+    # step: its counts by kind are counted once here, and if its members are the consecutive
+    # rows base0, base0 + 1, ... (n_direct of them) the loops below compute their rows
+    # instead of reading them from `active` (which the sampler then leaves unwritten there).
+    n_always = 0
+    base0 = -1
+    if n_bins > 0 and bin_rate[0] == ALWAYS:
+        n_always = bin_ptr[1] - bin_ptr[0]
+        base0 = plan.first[0]
+    n_direct = n_always if base0 >= 0 else 0
+    always_vi = 0
+    always_tf = 0
+    for t in range(n_always):
+        code = kind[int(rec[members[bin_ptr[0] + t], _STRATEGY])]
+        if code == KIND_VALUE:
+            always_vi += 1
+        elif code == KIND_TREND:
+            always_tf += 1
     status = DONE
     done = 0
     for s in range(steps):
@@ -312,10 +330,7 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             if c == ALWAYS:
                 # Indices cast to unsigned here and below: numba adds, for every signed
                 # index, code that wraps a negative one around, and these are never negative.
-                if base >= 0:
-                    for t in range(hi - lo):
-                        active[nb.uint64(k + t)] = base + t
-                else:
+                if b > 0 or base < 0:
                     for t in range(hi - lo):
                         active[nb.uint64(k + t)] = members[nb.uint64(lo + t)]
                 k += hi - lo
@@ -344,12 +359,15 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             base_x[t] = coef[t, 0] * r + coef[t, 1] * eta
         net = 0.0
         vol = 0.0
-        n_vi = 0
-        n_tf = 0
+        n_vi = always_vi
+        n_tf = always_tf
         if has_declared:
             view = RuleMarket(n, price, value, r, eta, series.price, series.value, ret_s, rng)
         for j in range(k):
-            i = nb.uint64(active[j])
+            if j < n_direct:
+                i = nb.uint64(base0 + j)
+            else:
+                i = nb.uint64(active[j])
             sid = nb.uint64(int(rec[i, _STRATEGY]))
             c_i = rec[i, _CAPITAL]
             if declared_strategy(sid):
@@ -366,11 +384,12 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             vol += abs(omega)
             # Counted in registers: a counter in memory would chain every iteration through
             # a store and a load of the same address.
-            code = kind[sid]
-            if code == KIND_VALUE:
-                n_vi += 1
-            elif code == KIND_TREND:
-                n_tf += 1
+            if j >= n_always:
+                code = kind[sid]
+                if code == KIND_VALUE:
+                    n_vi += 1
+                elif code == KIND_TREND:
+                    n_tf += 1
             orders[j] = omega
         if price_noise > 0:
             xi = price_noise * rng.standard_normal()
@@ -385,7 +404,11 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         price = price + r
         value = value + eta
         for j in range(k):
-            book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
+            if j < n_direct:
+                i = nb.uint64(base0 + j)
+            else:
+                i = nb.uint64(active[j])
+            book_fill(rec, i, orders[j], price, step)
         capital.maker[0] += net * price
         series.price[n] = price
         series.value[n] = value
@@ -401,7 +424,7 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             series.volume[n] = vol
         if record.on:
             for j in range(k):
-                record.indices[rec_used + j] = active[j]
+                record.indices[rec_used + j] = base0 + j if j < n_direct else active[j]
             rec_used += k
             record.ptr[n + 1] = rec_used
         if capital.code == 1 and step % capital.every == 0:

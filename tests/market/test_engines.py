@@ -41,6 +41,14 @@ CASES = {
     "zero_and_one": dict(value_investors=6, trend_followers=6, capital=0.05,
                          activity=[1, 0, 1, 0.5, 0, 1, 0, 1, 1, 0.5, 0, 1], lag=[1, 2, 3, 4, 5, 6],
                          price_noise=0.02),
+    # Every trader always active, on consecutive rows: the kernel computes their rows and
+    # counts their kinds once per call instead of reading and counting them at each step.
+    "all_always": dict(value_investors=20, trend_followers=20, capital=0.03, activity=1.0,
+                       lag=(1, 8), price_noise=0.01),
+    # The same block of always-active rows followed by sampled ones, in one active set.
+    "always_then_sampled": dict(value_investors=30, trend_followers=30, capital=0.03,
+                                activity=[1.0] * 25 + [0.3] * 35, lag=(1, 8),
+                                price_noise=0.01),
     "nobody_active": dict(value_investors=5, trend_followers=5, activity=0.0,
                           price_noise=0.01),
     "two_values": dict(value_investors=40, trend_followers=40,
