@@ -403,7 +403,11 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             eta = 0.0
         price = price + r
         value = value + eta
-        for j in range(k):
+        # Fills in reverse order (each writes its own row only, so the order changes no
+        # value): the rows the order loop read last are still in the cache, and the next
+        # order loop starts with the rows filled last.
+        for t in range(k):
+            j = k - 1 - t
             if j < n_direct:
                 i = nb.uint64(base0 + j)
             else:
