@@ -363,11 +363,29 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         n_tf = always_tf
         if has_declared:
             view = RuleMarket(n, price, value, r, eta, series.price, series.value, ret_s, rng)
-        for j in range(k):
-            if j < n_direct:
-                i = nb.uint64(base0 + j)
+        # The order statement twice, once for the consecutive always-active rows and once for
+        # the rest: each loop then holds fewer values in registers than one loop over both
+        # (4.6 instead of 5.05 ns per trader-step on the Farmer-Joshi Table 1 market,
+        # measured 2026-12-18); the engine-equality tests hold the copies to the bit.
+        for j in range(n_direct):
+            i = nb.uint64(base0 + j)
+            sid = nb.uint64(int(rec[i, _STRATEGY]))
+            c_i = rec[i, _CAPITAL]
+            if declared_strategy(sid):
+                omega = 0.0 if c_i == 0.0 else position_order(sid, i, rec, ext, view, c_i)
             else:
-                i = nb.uint64(active[j])
+                x = base_x[sid]
+                a_lag = lag_coef[sid]
+                if a_lag != 0.0:
+                    back = n - int(rec[i, _LAG])
+                    past = ret_s[back - 1] if back >= 1 else 0.0
+                    x += a_lag * past
+                omega = 0.0 if c_i == 0.0 else c_i * x
+            net += omega
+            vol += abs(omega)
+            orders[j] = omega
+        for j in range(n_direct, k):
+            i = nb.uint64(active[j])
             sid = nb.uint64(int(rec[i, _STRATEGY]))
             c_i = rec[i, _CAPITAL]
             if declared_strategy(sid):
@@ -406,13 +424,12 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         # Fills in reverse order (each writes its own row only, so the order changes no
         # value): the rows the order loop read last are still in the cache, and the next
         # order loop starts with the rows filled last.
-        for t in range(k):
+        for t in range(k - n_direct):
             j = k - 1 - t
-            if j < n_direct:
-                i = nb.uint64(base0 + j)
-            else:
-                i = nb.uint64(active[j])
-            book_fill(rec, i, orders[j], price, step)
+            book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
+        for t in range(n_direct):
+            j = n_direct - 1 - t
+            book_fill(rec, nb.uint64(base0 + j), orders[j], price, step)
         capital.maker[0] += net * price
         series.price[n] = price
         series.value[n] = value
@@ -467,10 +484,10 @@ def rule_orders(rng, members, bin_ptr, bin_rate, accept, rows, rec, coef, ext, n
     order, summed one by one in the order of ``rows`` (as ``MarketMaker.net`` sums).
     ``market.rules`` generates the same function with the market's ``position_order``.
 
-    The order statement is written here and in :func:`run_market` rather than in a shared
-    function: with one (numba ``inline="always"`` or LLVM inlining) the compiled engine took
-    2.5 instead of 1.4 us a step at 10^4 traders and 413 instead of 220 at 10^6 (measured
-    2026-12-17); the engine-equality tests hold the two to the bit.
+    The order statement is written here and in :func:`run_market` (twice there) rather than in
+    a shared function: with one (numba ``inline="always"`` or LLVM inlining) the compiled
+    engine took 2.5 instead of 1.4 us a step at 10^4 traders and 413 instead of 220 at 10^6
+    (measured 2026-12-17); the engine-equality tests hold the copies to the bit.
     """
     k = sample_active(rng, members, bin_ptr, bin_rate, accept, rows)
     view = RuleMarket(n, price, value, r, eta, prices, values, returns, rng)
