@@ -1,6 +1,6 @@
 """Benchmark of the Farmer-Joshi threshold market (Table 1: 2,400 traders, all active).
 
-Five implementations of the same market, each timed in its own fresh process (as
+Six implementations of the same market, each timed in its own fresh process (as
 :mod:`scenarios.bench.engine` does, sharing its child launcher's conventions):
 
 ``plain_mesa``
@@ -15,14 +15,18 @@ Five implementations of the same market, each timed in its own fresh process (as
     the same model on the compiled engine (the rules compiled and inlined in the kernel);
 ``compiled_user``
     the same market with threshold traders declared *in this module*, as a user declares a
-    strategy (:class:`UserThresholdValue`, :class:`UserThresholdTrend`), compiled engine.
+    strategy (:class:`UserThresholdValue`, :class:`UserThresholdTrend`), compiled engine;
+``floor``
+    the same market stepped by :mod:`scenarios.bench.fj_floor`, a kernel that does only the
+    irreducible work of a step on the trader book's arrays (equal to the compiled engine to
+    the bit): the floor under the compiled engine on this machine and this data layout.
 
 Reported per implementation: wall and CPU time per step and per active trader per step (ns),
 each the median over the repeats with its range (``<key>_min``, ``<key>_max``; the per-repeat
 values in ``<key>_all``); the ratios' ranges cover every pairing of the two rows' repeats.
 Targets (issue 18): the compiled engine at <= 4 ns per active trader per step, the user's
 strategy within 1.5x of the built-in ones, the agent engine at least 10x faster than the plain
-Mesa model. On a shared machine compare CPU times, and rows of one table only.
+Mesa model. ``compiled_over_floor`` is the compiled engine's time over the floor kernel's. On a shared machine compare CPU times, and rows of one table only.
 """
 
 from __future__ import annotations
@@ -35,13 +39,14 @@ import time
 from agents import DeclaredTrader
 
 from .engine import peak_rss_kb, spawn_child, time_runs
+from .fj_floor import FloorMarket
 from .summary import add_spread, ratio_spread
 
 TRADERS = 2400
 #: implementation -> steps per timed repeat (full, quick)
 PLAN = {"plain_mesa": (200, 20), "python": (200, 20), "agents": (5_000, 500),
         "compiled": (100_000, 10_000),
-        "compiled_user": (100_000, 10_000)}
+        "compiled_user": (100_000, 10_000), "floor": (100_000, 10_000)}
 SCALE = 2.5e-3
 #: The user's classes take a capital: a(mean T - mean tau), which costs the kernel the same as
 #: sizes drawn per trader.
@@ -88,7 +93,8 @@ class UserThresholdTrend(DeclaredTrader):
     rule = staticmethod(user_trend_rule)
 
 
-def _market(impl: str, seed: int):
+def _market(impl: str, seed: int, **options):
+    """The benchmark's market for ``impl`` (``options``: more ``FarmerModel.empty`` options)."""
     if impl == "plain_mesa":
         from .plain_mesa_fj import PlainFarmerJoshiModel
 
@@ -96,7 +102,7 @@ def _market(impl: str, seed: int):
     from agents import ThresholdTrendFollower, ThresholdValueInvestor
     from market import FarmerModel
 
-    model = FarmerModel.empty(value_noise=0.01, price_noise=0.35, rng=seed)
+    model = FarmerModel.empty(value_noise=0.01, price_noise=0.35, rng=seed, **options)
     entry, exit_ = (0.2, 4.0), (-0.2, 0.0)
     if impl == "compiled_user":
         UserThresholdValue.create_many(model, TRADERS // 2, capital=USER_SIZE, entry=entry,
@@ -114,12 +120,16 @@ def _market(impl: str, seed: int):
 def _child(impl: str, steps: int, repeats: int) -> dict:
     rss0 = peak_rss_kb()
     t0 = time.perf_counter()
-    model = _market(impl, 1)
+    model = _market("compiled" if impl == "floor" else impl, 1)
+    if impl == "floor":
+        model = FloorMarket(model, 1 + steps * repeats)
     build = time.perf_counter() - t0
     engine = "compiled" if impl.startswith("compiled") else impl  # agents, python
 
     def advance(k):
-        if impl == "plain_mesa":
+        if impl == "floor":
+            model.run(k)
+        elif impl == "plain_mesa":
             for _ in range(k):
                 model.step()
         else:
@@ -155,7 +165,8 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
     ratios = {}
     for key, num, den in (("agents_speedup_vs_plain_mesa", "plain_mesa", "agents"),
                           ("compiled_speedup_vs_plain_mesa", "plain_mesa", "compiled"),
-                          ("user_over_builtin", "compiled_user", "compiled")):
+                          ("user_over_builtin", "compiled_user", "compiled"),
+                          ("compiled_over_floor", "compiled", "floor")):
         ratios[key], ratios[f"{key}_min"], ratios[f"{key}_max"] = ratio_spread(cpu[num],
                                                                                cpu[den])
     result = {"rows": list(rows.values()), "ratios": ratios, "targets": TARGETS}
@@ -181,6 +192,7 @@ def print_table(result: dict) -> None:
     print(f"user-declared over built-in threshold traders: {q['user_over_builtin']:.2f}x "
           f"(target <= {t['user_over_builtin']:g}x); compiled target <= "
           f"{t['compiled_ns_per_trader_step']:g} ns per trader-step (CPU time)")
+    print(f"compiled engine over the floor kernel: {q['compiled_over_floor']:.2f}x")
 
 
 def main(argv=None):

@@ -122,7 +122,9 @@ def _fj_rows(result: dict) -> list[dict]:
               "compiled_speedup_vs_plain_mesa": ("Farmer-Joshi speed-up, compiled over "
                                                  "plain_mesa", True),
               "user_over_builtin": ("Farmer-Joshi user-declared over built-in, compiled",
-                                    False)}
+                                    False),
+              "compiled_over_floor": ("Farmer-Joshi compiled engine over the floor kernel",
+                                      False)}
     ratios = result["ratios"]
     repeats = min(r["repeats"] for r in result["rows"])
     for key, value in ratios.items():
