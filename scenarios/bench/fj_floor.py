@@ -59,7 +59,8 @@ def floor_steps(rec, ext, n_value, n_rows, series, state, start, steps, rng, liq
             net += omega
             vol += abs(omega)
             orders[i] = omega
-        for i in range(n_value, n_rows):
+        for t in range(n_rows - n_value):
+            i = nb.uint64(n_value + t)  # unsigned: no code to wrap a negative index around
             c = rec[i, CAPITAL]
             x = rec[i, HOLDINGS]
             entry = ext[i, 0]
@@ -83,7 +84,7 @@ def floor_steps(rec, ext, n_value, n_rows, series, state, start, steps, rng, liq
         value = value + eta
         step = n + 1
         for t in range(n_rows):
-            i = n_rows - 1 - t
+            i = nb.uint64(n_rows - 1 - t)
             omega = orders[i]
             rec[i, HOLDINGS] += omega
             rec[i, CASH] -= omega * price
