@@ -233,6 +233,18 @@ def position_order(sid, i, rec, ext, market, capital):
 
 
 @nb.njit(cache=True, inline="always")
+def declared_strategy(sid):
+    """Whether strategy ``sid`` is a declared one: none in this module.
+
+    ``market.rules`` generates this function with the market's declared strategy ids, as
+    comparisons with constants: the order loop asks it for every active trader, and a
+    comparison costs no load (the flag array ``book.declared`` took 0.5 ns per trader-step
+    more on the Farmer-Joshi Table 1 market, measured 2026-12-18).
+    """
+    return False
+
+
+@nb.njit(cache=True, inline="always")
 def book_fill(rec, i, omega, price, step):
     """Book a fill of ``omega`` at the log price ``price`` on row ``i`` at ``step``.
 
@@ -268,10 +280,11 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
     ``(active, orders)``, buffers of at least one entry per sampler member. Returns the status;
     on a divergence the offending step is done and recorded, then the run stops.
 
-    A trader of a declared strategy (``book.declared[sid]``) orders what
-    ``position_order(sid, i, rec, ext, market, c_i)`` returns, ``market`` being the
-    :data:`RuleMarket` of time ``n``; its rule may draw from ``rng`` (noise traders), in the
-    order of the active set, after the sampler and before ``xi``.
+    A trader of a declared strategy (``declared_strategy(sid)``, generated from
+    ``book.declared``) orders what ``position_order(sid, i, rec, ext, market, c_i)``
+    returns, ``market`` being the :data:`RuleMarket` of time ``n``; its rule may draw from
+    ``rng`` (noise traders), in the order of the active set, after the sampler and before
+    ``xi``.
 
     A trader whose capital is 0 orders exactly 0.0 (whatever its rule): under a capital rule
     that is a ruined trader. Each step also books the market maker's side,
@@ -318,6 +331,24 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             has_declared = True
     # Before the first step, so that the record has one type for the whole function.
     view = RuleMarket(start, price, value, r, eta, series.price, series.value, ret_s, rng)
+    # A first bin of always-active traders is the same prefix of the active set at every
+    # step: its counts by kind are counted once here, and if its members are the consecutive
+    # rows base0, base0 + 1, ... (n_direct of them) the loops below compute their rows
+    # instead of reading them from `active` (which the sampler then leaves unwritten there).
+    n_always = 0
+    base0 = -1
+    if n_bins > 0 and bin_rate[0] == ALWAYS:
+        n_always = bin_ptr[1] - bin_ptr[0]
+        base0 = plan.first[0]
+    n_direct = n_always if base0 >= 0 else 0
+    always_vi = 0
+    always_tf = 0
+    for t in range(n_always):
+        code = kind[int(rec[members[bin_ptr[0] + t], _STRATEGY])]
+        if code == KIND_VALUE:
+            always_vi += 1
+        elif code == KIND_TREND:
+            always_tf += 1
     status = DONE
     done = 0
     for s in range(steps):
@@ -335,9 +366,12 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             c = bin_rate[b]
             base = plan.first[b]  # >= 0: the bin's members are the rows base, base + 1, ...
             if c == ALWAYS:
-                for pos in range(lo, hi):
-                    active[k] = members[pos]
-                    k += 1
+                # Indices cast to unsigned here and below: numba adds, for every signed
+                # index, code that wraps a negative one around, and these are never negative.
+                if b > 0 or base < 0:
+                    for t in range(hi - lo):
+                        active[nb.uint64(k + t)] = members[nb.uint64(lo + t)]
+                k += hi - lo
                 continue
             exact = plan.exact[b]
             pos = lo - 1
@@ -363,15 +397,36 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             base_x[t] = coef[t, 0] * r + coef[t, 1] * eta
         net = 0.0
         vol = 0.0
-        n_vi = 0
-        n_tf = 0
+        n_vi = always_vi
+        n_tf = always_tf
         if has_declared:
             view = RuleMarket(n, price, value, r, eta, series.price, series.value, ret_s, rng)
-        for j in range(k):
-            i = active[j]
-            sid = int(rec[i, _STRATEGY])
+        # The order statement twice, once for the consecutive always-active rows and once for
+        # the rest: each loop then holds fewer values in registers than one loop over both
+        # (4.6 instead of 5.05 ns per trader-step on the Farmer-Joshi Table 1 market,
+        # measured 2026-12-18); the engine-equality tests hold the copies to the bit.
+        for j in range(n_direct):
+            i = nb.uint64(base0 + j)
+            sid = nb.uint64(int(rec[i, _STRATEGY]))
             c_i = rec[i, _CAPITAL]
-            if has_declared and declared[sid]:
+            if declared_strategy(sid):
+                omega = 0.0 if c_i == 0.0 else position_order(sid, i, rec, ext, view, c_i)
+            else:
+                x = base_x[sid]
+                a_lag = lag_coef[sid]
+                if a_lag != 0.0:
+                    back = n - int(rec[i, _LAG])
+                    past = ret_s[back - 1] if back >= 1 else 0.0
+                    x += a_lag * past
+                omega = 0.0 if c_i == 0.0 else c_i * x
+            net += omega
+            vol += abs(omega)
+            orders[j] = omega
+        for j in range(n_direct, k):
+            i = nb.uint64(active[j])
+            sid = nb.uint64(int(rec[i, _STRATEGY]))
+            c_i = rec[i, _CAPITAL]
+            if declared_strategy(sid):
                 omega = 0.0 if c_i == 0.0 else position_order(sid, i, rec, ext, view, c_i)
             else:
                 x = base_x[sid]
@@ -385,11 +440,12 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             vol += abs(omega)
             # Counted in registers: a counter in memory would chain every iteration through
             # a store and a load of the same address.
-            code = kind[sid]
-            if code == KIND_VALUE:
-                n_vi += 1
-            elif code == KIND_TREND:
-                n_tf += 1
+            if j >= n_always:
+                code = kind[sid]
+                if code == KIND_VALUE:
+                    n_vi += 1
+                elif code == KIND_TREND:
+                    n_tf += 1
             orders[j] = omega
         if price_noise > 0:
             xi = price_noise * rng.standard_normal()
@@ -403,8 +459,15 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             eta = 0.0
         price = price + r
         value = value + eta
-        for j in range(k):
-            book_fill(rec, active[j], orders[j], price, step)
+        # Fills in reverse order (each writes its own row only, so the order changes no
+        # value): the rows the order loop read last are still in the cache, and the next
+        # order loop starts with the rows filled last.
+        for t in range(k - n_direct):
+            j = k - 1 - t
+            book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
+        for t in range(n_direct):
+            j = n_direct - 1 - t
+            book_fill(rec, nb.uint64(base0 + j), orders[j], price, step)
         capital.maker[0] += net * price
         series.price[n] = price
         series.value[n] = value
@@ -420,7 +483,7 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             series.volume[n] = vol
         if record.on:
             for j in range(k):
-                record.indices[rec_used + j] = active[j]
+                record.indices[rec_used + j] = base0 + j if j < n_direct else active[j]
             rec_used += k
             record.ptr[n + 1] = rec_used
         if capital.code == 1 and step % capital.every == 0:
@@ -445,8 +508,8 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
 
 
 @nb.njit(cache=True)
-def rule_orders(rng, members, bin_ptr, bin_rate, accept, rows, rec, coef, ext, declared, n,
-                price, value, r, eta, prices, values, returns, orders):
+def rule_orders(rng, members, bin_ptr, bin_rate, accept, rows, rec, coef, ext, n, price,
+                value, r, eta, prices, values, returns, orders):
     """One step's active set and orders at time ``n``: the agent engine's one compiled call a
     step when every rule in the market is compiled (``FarmerModel._step``).
 
@@ -459,10 +522,10 @@ def rule_orders(rng, members, bin_ptr, bin_rate, accept, rows, rec, coef, ext, d
     order, summed one by one in the order of ``rows`` (as ``MarketMaker.net`` sums).
     ``market.rules`` generates the same function with the market's ``position_order``.
 
-    The order statement is written here and in :func:`run_market` rather than in a shared
-    function: with one (numba ``inline="always"`` or LLVM inlining) the compiled engine took
-    2.5 instead of 1.4 us a step at 10^4 traders and 413 instead of 220 at 10^6 (measured
-    2026-12-17); the engine-equality tests hold the two to the bit.
+    The order statement is written here and in :func:`run_market` (twice there) rather than in
+    a shared function: with one (numba ``inline="always"`` or LLVM inlining) the compiled
+    engine took 2.5 instead of 1.4 us a step at 10^4 traders and 413 instead of 220 at 10^6
+    (measured 2026-12-17); the engine-equality tests hold the copies to the bit.
     """
     k = sample_active(rng, members, bin_ptr, bin_rate, accept, rows)
     view = RuleMarket(n, price, value, r, eta, prices, values, returns, rng)
@@ -471,7 +534,7 @@ def rule_orders(rng, members, bin_ptr, bin_rate, accept, rows, rec, coef, ext, d
         i = rows[j]
         sid = int(rec[i, _STRATEGY])
         c_i = rec[i, _CAPITAL]
-        if declared[sid]:
+        if declared_strategy(sid):
             omega = 0.0 if c_i == 0.0 else position_order(sid, i, rec, ext, view, c_i)
         else:
             x = coef[sid, 0] * r + coef[sid, 1] * eta
