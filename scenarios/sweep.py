@@ -383,14 +383,18 @@ def _number(value):
 
 
 # ----------------------------------------------------------------------------- storage
-def _write_rows(path: Path, rows: list[dict]) -> None:
-    """Write the rows of finished cells as one Parquet file, atomically and durably."""
+def _write_rows(path: Path, rows: list[dict]):
+    """Write the rows of finished cells as one Parquet file, atomically and durably.
+
+    Returns the Arrow table written, so that the driver need not read the file back.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     table = pa.Table.from_pylist(rows)
     with atomic_path(path, durable=True) as tmp:
         pq.write_table(table, tmp)
+    return table
 
 
 def _fsync_folder(folder: Path) -> None:
@@ -457,14 +461,25 @@ def _drop_cells(folder: Path, drop: set) -> None:
 
 def load_table(out):
     """Every finished cell under ``out`` as a DataFrame, in cell order."""
-    import pandas as pd
+    return _table_of(_read_frames(sorted((Path(out) / "cells").glob("*.parquet"))))
+
+
+def _read_frames(files) -> dict:
+    """``file -> its rows as a DataFrame``."""
     import pyarrow.parquet as pq
 
-    files = sorted((Path(out) / "cells").glob("*.parquet"))
-    if not files:
+    return {path: pq.read_table(path).to_pandas() for path in files}
+
+
+def _table_of(frames: dict):
+    """One table of the cell files' frames (``file -> frame``): joined in the order of the
+    files' names, then sorted by cell; :func:`load_table` and a finishing sweep both build
+    theirs here, so that a sweep returns what reading its folder gives."""
+    import pandas as pd
+
+    if not frames:
         return pd.DataFrame()
-    frames = [pq.read_table(f).to_pandas() for f in files]
-    table = pd.concat(frames, ignore_index=True)
+    table = pd.concat([frames[path] for path in sorted(frames)], ignore_index=True)
     return table.sort_values(["point", "replicate"]).reset_index(drop=True)
 
 
@@ -552,7 +567,8 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
     bar = progress_bar(len(cells), show, desc=spec.name, unit="cell")
     if bar is not None:
         bar.update(len(cells) - len(todo))
-    spec_dict = spec.to_dict()
+    spec_dict, digest, folder = spec.to_dict(), spec.digest, out / "cells"
+    frames = None  # file -> its rows, of every cell file: read once, kept as they are written
     try:
         if todo:
             from distributed import as_completed
@@ -561,13 +577,16 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
                 n_workers = len(ex.scheduler_info().get("workers", {})) or (workers or 1)
 
                 def submit(group):
-                    key = f"cells-{spec.digest}-{group[0][0]}+{len(group)}"
+                    key = f"cells-{digest}-{group[0][0]}+{len(group)}"
                     return ex.submit(run_cells, spec_dict, group, pure=False, key=key)
 
                 futures = {}
                 for group in ensembles(todo, spec.steps, n_workers):
                     futures[submit(group)] = group
                 pending = as_completed(list(futures))
+                # The files of earlier runs are read while the workers compute, and the new
+                # ones are kept as written: the table at the end reads nothing back.
+                frames = _read_frames(sorted(folder.glob("*.parquet")))
                 # The cells of an ensemble that killed its workers run again alone, one at a
                 # time, so that a death is blamed on the cell that caused it, not on its
                 # ensemble's other cells.
@@ -585,7 +604,8 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
                         else:
                             rows = [_failed_row(group[0], exc)]
                     if rows:
-                        _write_rows(_file_for(out / "cells", rows), rows)
+                        path = _file_for(folder, rows)
+                        frames[path] = _write_rows(path, rows).to_pandas()
                         if bar is not None:
                             bar.update(len(rows))
                     if solo and solo_future is None:
@@ -596,7 +616,7 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
     finally:
         if bar is not None:
             bar.close()
-    table = load_table(out)
+    table = load_table(out) if frames is None else _table_of(frames)
     import pyarrow as pa
     import pyarrow.parquet as pq
 

@@ -359,6 +359,25 @@ def test_retried_failures_replace_their_rows_inside_ensembles(cluster, tmp_path)
     assert done.set_index("cell").loc[kept.index, "draw"].equals(kept)
 
 
+def test_the_table_a_sweep_returns_is_what_reading_its_folder_gives(cluster, tmp_path):
+    # The driver keeps the rows it writes and reads the earlier runs' files once, instead of
+    # reading the whole folder back at the end: the same table, to the dtype and the bit,
+    # with files of differing columns (a failed cell's traceback) from two runs.
+    marker = tmp_path / "marker"
+    marker.touch()
+    spec = SweepSpec(**{**SMALL, "seeds": 6, "measures": {"variance": {}, "flaky": {
+        "function": "tests.scenarios.sweep_measures:fails_while", "marker": str(marker)}}})
+    out = tmp_path / "out"
+    first = run_sweep(spec, out, client=cluster, progress=False)
+    assert 0 < (first["status"] == "failed").sum() < 24 and "traceback" in first.columns
+    pd.testing.assert_frame_equal(first, load_table(out), check_exact=True)
+    marker.unlink()
+    done = run_sweep(spec, out, client=cluster, progress=False, retry_failed=True)
+    assert set(done["status"]) == {"ok"} and len(done) == 24
+    pd.testing.assert_frame_equal(done, load_table(out), check_exact=True)
+    pd.testing.assert_frame_equal(done, pd.read_parquet(out / "table.parquet"), check_exact=True)
+
+
 def test_an_ensemble_that_kills_its_worker_is_split_and_only_the_culprit_fails(tmp_path):
     import dask
     import numpy as np
