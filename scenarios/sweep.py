@@ -576,13 +576,18 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
             with dask_client(scheduler, workers, client) as ex:
                 n_workers = len(ex.scheduler_info().get("workers", {})) or (workers or 1)
 
-                def submit(group):
-                    key = f"cells-{digest}-{group[0][0]}+{len(group)}"
-                    return ex.submit(run_cells, spec_dict, group, pure=False, key=key)
+                def key(group):
+                    return f"cells-{digest}-{group[0][0]}+{len(group)}"
 
-                futures = {}
-                for group in ensembles(todo, spec.steps, n_workers):
-                    futures[submit(group)] = group
+                def submit(group):
+                    return ex.submit(run_cells, spec_dict, group, pure=False, key=key(group))
+
+                # One message for every task (they run in this order): submitted one by one,
+                # the client batches them every 10 ms and the second worker starts its first
+                # task that much after the first worker.
+                groups = ensembles(todo, spec.steps, n_workers)
+                futures = dict(zip(ex.map(run_cells, [spec_dict] * len(groups), groups,
+                                          key=[key(g) for g in groups], pure=False), groups))
                 pending = as_completed(list(futures))
                 # The files of earlier runs are read while the workers compute, and the new
                 # ones are kept as written: the table at the end reads nothing back.
