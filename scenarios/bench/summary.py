@@ -144,6 +144,11 @@ def _sweep_rows(result: dict) -> list[dict]:
                          r["repeats"], None if target is None else target * 100))
         rows.append(_row("sweep overhead (CPU)", config, _from(r, "cpu_overhead", 100), "%",
                          r["repeats"]))
+        if "parallel_overhead" in r:  # against as many plain loops at once as workers
+            rows.append(_row("sweep overhead over parallel loops (wall)", config,
+                             _from(r, "parallel_overhead", 100), "%", r["repeats"]))
+            rows.append(_row("sweep overhead over parallel loops (CPU)", config,
+                             _from(r, "parallel_cpu_overhead", 100), "%", r["repeats"]))
     first = result["rows"][0]
     rows.append(_row("sweep throughput, 2 workers over 1",
                      f"{first['cells']} cells x {first['steps']:,} steps",

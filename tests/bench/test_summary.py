@@ -66,6 +66,9 @@ def _result():
         add_spread(row, "wall_s", [3.0 / workers, 3.2 / workers, 2.9 / workers])
         add_spread(row, "overhead", [0.11, 0.09, 0.14])
         add_spread(row, "cpu_overhead", [0.04, 0.05, 0.03])
+        if workers > 1:
+            add_spread(row, "parallel_overhead", [0.02, 0.01, 0.05])
+            add_spread(row, "parallel_cpu_overhead", [0.01, 0.02, 0.0])
         sweep_rows.append(row)
     speed, low, high = ratio_spread(sweep_rows[0]["wall_s_all"], sweep_rows[1]["wall_s_all"])
     store = {"rows": [], "reads": [], "targets": {"time_ratio": 1.3, "write_cost": 0.10}}
@@ -108,6 +111,7 @@ def test_one_row_per_headline_figure_each_median_within_its_range():
     expected = (4 + 2 + 2            # engine rows, speed-ups, first step cold and cached
                 + 5 + 3              # Farmer-Joshi rows and ratios
                 + 2 * 3 + 1          # sweep overhead wall and CPU per row, throughput 2 / 1
+                + 2 * 2              # and over parallel loops, for the rows of two workers
                 + 4 + 3              # store bytes, time ratio, two peak RSS; three reads
                 + 2)                 # analysis
     assert len(rows) == expected
@@ -130,6 +134,11 @@ def test_one_row_per_headline_figure_each_median_within_its_range():
     one = by[("sweep overhead (wall)", "1 worker(s), 4 cells x 100,000 steps")]
     assert one["target"] == "<= 5"
     assert overhead["min"] == pytest.approx(9.0) and overhead["max"] == pytest.approx(14.0)
+    parallel = by[("sweep overhead over parallel loops (wall)",
+                   "2 worker(s), 16 cells x 100,000 steps")]
+    assert (parallel["median"], parallel["min"], parallel["max"]) == pytest.approx((2, 1, 5))
+    assert ("sweep overhead over parallel loops (wall)",
+            "1 worker(s), 4 cells x 100,000 steps") not in by
     user = by[("Farmer-Joshi user-declared over built-in, compiled", "CPU time")]
     assert user["target"] == "<= 1.5"
     agents = by[("Farmer-Joshi speed-up, agents over plain_mesa", "CPU time")]
