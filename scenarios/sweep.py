@@ -31,7 +31,7 @@ On a ``distributed`` cluster (:func:`scenarios.executor.dask_client`): by defaul
 with a worker process per core, or an existing one by address, or the caller's client. Short
 cells run as ensembles (:func:`run_cells`, grouped by :func:`ensembles`): several cells, in
 cell order, in one task, so that a sweep of 10^5-step cells does not pay the scheduler and a
-file write per cell. A worker that dies mid-task loses that task, which the scheduler gives to
+file write per cell; the tasks shrink to one cell as the sweep ends. A worker that dies mid-task loses that task, which the scheduler gives to
 another worker; an ensemble that kills its workers is split and its cells run one by one, so
 that only the culprit is recorded as failed. Each row records the worker that ran it.
 """
@@ -491,15 +491,24 @@ TASK_STEPS = 2_000_000
 def ensembles(cells: list, steps: int, workers: int, task_steps: int = TASK_STEPS) -> list:
     """Group cells (in order, so a point's replicates stay together) into tasks.
 
-    A task gets ``task_steps // steps`` cells, but no more than keeps about four tasks per
-    worker (so that no worker idles while the last long task finishes) and at least one.
+    Tasks shrink as the sweep goes on (factoring): a round of ``workers`` tasks shares half of
+    the cells still ungrouped, each task at most ``task_steps // steps`` cells and at least
+    one. The first tasks are long enough for their fixed costs not to count, and the last
+    ones hold a cell each, so that a worker that finishes early waits for at most about one
+    cell's run on another, not for a whole long task (equal tasks of four cells, 10^5 steps
+    each, left that much of a worker idle whenever the two workers' shares did not end
+    together).
     """
-    if not cells:
-        return []
     per_task = max(1, task_steps // max(steps, 1))
-    balance = math.ceil(len(cells) / (4 * max(1, workers)))
-    size = max(1, min(per_task, balance))
-    return [cells[i : i + size] for i in range(0, len(cells), size)]
+    workers = max(1, workers)
+    groups, start = [], 0
+    while start < len(cells):
+        size = max(1, min(per_task, math.ceil((len(cells) - start) / (2 * workers))))
+        for _ in range(workers):
+            if start < len(cells):
+                groups.append(cells[start : start + size])
+                start += size
+    return groups
 
 
 def _failed_row(cell, exc) -> dict:

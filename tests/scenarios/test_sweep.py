@@ -265,10 +265,14 @@ def test_a_grid_mixing_forms_of_a_parameter_still_writes_its_table(cluster, tmp_
 def test_an_unreadable_cell_file_is_computed_again(cluster, tmp_path):
     spec = SweepSpec(**SMALL)
     first = run_sweep(spec, tmp_path, client=cluster, progress=False)
-    torn = tmp_path / "cells" / f"{first['cell'].iloc[1]}.parquet"
+    torn = sorted((tmp_path / "cells").glob("*.parquet"))[0]  # an ensemble's, 2 cells
+    assert torn.name.endswith("+2.parquet")
     torn.write_bytes(b"")  # as a crash between the write and the disk could leave it
     again = run_sweep(spec, tmp_path, client=cluster, progress=False)
     _same(again, first)
+    assert not torn.exists()  # removed, and its two cells computed again, one a task
+    on_disk = pd.concat([pd.read_parquet(f) for f in (tmp_path / "cells").glob("*.parquet")])
+    assert sorted(on_disk["cell"]) == sorted(first["cell"])
 
 
 def test_spec_errors_name_the_file_and_field_not_a_flag(tmp_path):
@@ -319,24 +323,37 @@ def test_every_replicate_is_seeded_as_documented_and_they_differ():
         assert len(set(variances)) == 3 and len(set(draws)) == 3
 
 
-def test_ensembles_keep_cell_order_and_balance_the_workers():
+def test_ensembles_keep_cell_order_and_shrink_to_one_cell_at_the_end():
     from scenarios.sweep import ensembles
 
     cells = list(range(100))
-    for steps, workers in [(100_000, 2), (10, 2), (10**7, 2), (0, 1), (1000, 64)]:
+    for steps, workers in [(100_000, 2), (10, 2), (10**7, 2), (0, 1), (1000, 64), (10**5, 3)]:
         groups = ensembles(cells, steps, workers, task_steps=2_000_000)
+        sizes = [len(g) for g in groups]
         assert [c for g in groups for c in g] == cells
-        size = len(groups[0])
-        assert size == max(1, min(2_000_000 // max(steps, 1), -(-100 // (4 * workers))))
-    assert [len(g) for g in ensembles(cells, 100_000, 2)][:3] == [13, 13, 13]
+        assert max(sizes) <= max(1, 2_000_000 // max(steps, 1))
+        assert sizes == sorted(sizes, reverse=True)
+        # A round of one task a worker takes half of what is left, at most.
+        assert sizes[0] == max(1, min(2_000_000 // max(steps, 1), -(-100 // (2 * workers))))
+        assert sizes[-min(workers, len(sizes)):] == [1] * min(workers, len(sizes))
+    assert [len(g) for g in ensembles(cells, 100_000, 2)] == [20, 20, 15, 15, 8, 8, 4, 4, 2, 2,
+                                                             1, 1]
+    assert [len(g) for g in ensembles(list(range(32)), 100_000, 2)] == [8, 8, 4, 4, 2, 2, 1, 1,
+                                                                       1, 1]
     assert ensembles([], 10, 2) == []
 
 
 def test_ensembles_on_two_workers_equal_the_serial_sweep_one_row_a_cell(cluster, tmp_path):
     spec = SweepSpec(**{**SMALL, "seeds": 6, "measures": {"variance": {}, "kurtosis": {}}})
     table = run_sweep(spec, tmp_path, client=cluster, progress=False)
+    from scenarios.sweep import ensembles
+
     files = sorted(p.name for p in (tmp_path / "cells").glob("*.parquet"))
-    assert len(table) == 24 and len(files) == 8 and all("+3" in f for f in files)
+    groups = ensembles(cells_of(spec), spec.steps, 2)
+    assert [len(g) for g in groups] == [6, 6, 3, 3, 2, 2, 1, 1]
+    assert files == sorted(g[0][0] + (f"+{len(g)}" if len(g) > 1 else "") + ".parquet"
+                           for g in groups)
+    assert len(table) == 24
     assert table["cell"].is_unique and set(table["worker"].str[:16]) == {"tcp://127.0.0.1:"}
     _same(table, _serial(spec).reindex(columns=table.columns))
 
@@ -349,7 +366,7 @@ def test_retried_failures_replace_their_rows_inside_ensembles(cluster, tmp_path)
     out = tmp_path / "out"
     first = run_sweep(spec, out, client=cluster, progress=False)
     failed = set(first.loc[first["status"] == "failed", "cell"])
-    assert 0 < len(failed) < 24  # ensembles of three hold both kinds
+    assert 0 < len(failed) < 24  # ensembles of six to two cells hold both kinds
     marker.unlink()
     again = run_sweep(spec, out, client=cluster, progress=False)
     assert set(again.loc[again["status"] == "failed", "cell"]) == failed  # not retried
@@ -385,13 +402,14 @@ def test_an_ensemble_that_kills_its_worker_is_split_and_only_the_culprit_fails(t
 
     from scenarios.sweep import ensembles
 
-    spec = SweepSpec(**SMALL)  # 8 cells: on one worker, ensembles of two
+    spec = SweepSpec(**SMALL)  # 8 cells: on one worker, ensembles of 4, 2, 1 and 1
     draws = {}
     for cell_id, point, replicate, _ in cells_of(spec):
         _, measure_ss = np.random.SeedSequence(spec.seed, spawn_key=(point, replicate)).spawn(2)
         draws[cell_id] = float(np.random.default_rng(measure_ss).random())
-    culprit = "p0003-s000"  # the first cell of the last ensemble kills its worker
-    assert [len(g) for g in ensembles(cells_of(spec), spec.steps, 1)] == [2] * 4
+    culprit = "p0000-s001"  # the second cell of the first ensemble kills its worker
+    groups = ensembles(cells_of(spec), spec.steps, 1)
+    assert [len(g) for g in groups] == [4, 2, 1, 1] and groups[0][1][0] == culprit
     assert list(draws.values()).count(draws[culprit]) == 1
     spec = SweepSpec(**{**SMALL, "measures": {"die": {
         "function": "tests.scenarios.sweep_measures:kills_worker_when", "draw": draws[culprit]}}})
