@@ -2,7 +2,7 @@
 
 
 #: Benchmarks that ``run.py bench --only NAME`` runs alone.
-ONLY = ("calibrate",)
+ONLY = ("calibrate", "sweep")
 
 
 def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
@@ -16,16 +16,21 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
     its Markdown under ``"summary_markdown"``.
 
     ``only="calibrate"`` runs the calibration benchmark alone (:mod:`.calibrate`; minutes, so
-    not part of the default run).
+    not part of the default run); ``only="sweep"`` the sweep benchmark alone (:mod:`.sweep`).
     """
     import json
 
     if only is not None:
         if only not in ONLY:
             raise ValueError(f"only: expected one of {ONLY}, got {only!r}")
-        from . import calibrate as bench_calibrate
+        if only == "sweep":
+            from . import sweep as bench_sweep
 
-        out = {only: bench_calibrate.run(quick=quick, echo=not as_json)}
+            out = {only: bench_sweep.run(quick=quick, repeats=repeats, echo=not as_json)}
+        else:
+            from . import calibrate as bench_calibrate
+
+            out = {only: bench_calibrate.run(quick=quick, echo=not as_json)}
         if as_json:
             print(json.dumps(out, indent=2))
         return out

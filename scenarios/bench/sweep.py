@@ -33,9 +33,11 @@ with its range over them (``<key>_min``, ``<key>_max``; the per-repeat values in
 - ``parallel_overhead``, ``parallel_cpu_overhead`` (more than one worker): the sweep's wall
   and CPU time over those of the parallel loops, minus 1;
 - ``others_cores``: the CPU the rest of the machine used during the sweeps (``/proc/stat``
-  minus this benchmark's processes, over the wall time; None where there is no
+  minus this benchmark's processes, over the wall time; absent where there is no
   ``/proc/stat``): a wall figure taken while ``others_cores`` is well above 0 measured other
-  programs as much as the sweep.
+  programs as much as the sweep;
+- ``quiet_repeats`` and ``quiet_<overhead>``: how many repeats had the rest of the machine
+  below :data:`QUIET_CORES` in all their windows, and the overheads over those alone.
 
 The targets of the sweep issue: two workers at least 1.7 times the throughput of one, for
 cells of 10^6 steps; overhead below 5% at 10^5 steps.
@@ -71,6 +73,18 @@ def _spec(steps: int, cells: int, seed: int):
 def _cpu() -> float:
     usage = resource.getrusage(resource.RUSAGE_SELF)
     return usage.ru_utime + usage.ru_stime
+
+
+def _others(machine: float | None, ours: float, wall: float) -> float | None:
+    """Cores the rest of the machine used in a window: its CPU seconds less ours, over the
+    window's wall time (the timed loops' windows count the idle cluster's ticks, about 0.02
+    of a core, as the rest's)."""
+    return None if machine is None else max(0.0, machine - ours) / wall
+
+
+#: A repeat is quiet when the rest of the machine used less than this many cores in each of
+#: its windows (the loop's, the parallel loops' and the sweep's).
+QUIET_CORES = 0.1
 
 
 def _machine_cpu() -> float | None:
@@ -135,13 +149,16 @@ class _Loops:
     def run(self) -> dict:
         """One loop of every share at once: the wall time from the first start to the last
         end, the CPU seconds of them all and the variances in cell order."""
+        machine = _machine_cpu()
         for child in self.children:
             child.stdin.write("go\n")
             child.stdin.flush()
         parts = [json.loads(child.stdout.readline()) for child in self.children]
-        return {"wall_s": max(p["end"] for p in parts) - min(p["start"] for p in parts)
-                if len(parts) > 1 else parts[0]["wall_s"],
-                "cpu_s": sum(p["cpu_s"] for p in parts),
+        machine = None if machine is None else _machine_cpu() - machine
+        wall = (max(p["end"] for p in parts) - min(p["start"] for p in parts)
+                if len(parts) > 1 else parts[0]["wall_s"])
+        cpu = sum(p["cpu_s"] for p in parts)
+        return {"wall_s": wall, "cpu_s": cpu, "others_cores": _others(machine, cpu, wall),
                 "variances": [v for p in parts for v in p["variances"]]}
 
     def close(self) -> None:
@@ -170,7 +187,7 @@ def _sweep(client, workers: int, steps: int, cells: int) -> dict:
     cpu += sum(after[w] - worker_cpu.get(w, 0.0) for w in after)
     busy = float(table["seconds"].sum())
     return {"wall_s": wall, "cpu_s": cpu, "busy_s": busy,
-            "others_cores": None if machine is None else max(0.0, machine - cpu) / wall,
+            "others_cores": _others(machine, cpu, wall),
             "cell_s_median": float(statistics.median(table["seconds"])),
             "variances": table.sort_values("point")["variance"].tolist()}
 
@@ -218,6 +235,14 @@ def _one(workers: int, steps: int, cells: int, repeats: int) -> dict:
     others = [s["others_cores"] for s in sweeps]
     if None not in others:
         add_spread(row, "others_cores", others)
+        # The repeats no other program disturbed, and the overheads over them alone.
+        windows = [sweeps, loops] + ([parallels] if parallels else [])
+        quiet = [k for k in range(len(sweeps))
+                 if max(w[k]["others_cores"] for w in windows) < QUIET_CORES]
+        row["quiet_repeats"] = len(quiet)
+        for key in ("overhead", "cpu_overhead", "parallel_overhead", "parallel_cpu_overhead"):
+            if quiet and key in row:
+                add_spread(row, f"quiet_{key}", [row[f"{key}_all"][k] for k in quiet])
     return row
 
 
@@ -249,6 +274,13 @@ def print_table(result: dict) -> None:
               f"{r['loop_wall_s']:>9.2f}{r['cells_per_s']:>9.3f}{r['cell_s_median']:>8.2f}"
               f"{r['overhead']:>9.1%}{r['cpu_overhead']:>9.1%}{r['cell_overhead']:>10.1%}"
               f"{pct(r, 'parallel_overhead')}{pct(r, 'parallel_cpu_overhead')}{others}")
+        if r.get("quiet_repeats"):
+            print(f"{'':>8} quiet repeats (the rest of the machine < {QUIET_CORES} core): "
+                  f"{r['quiet_repeats']} of {r['repeats']}, overhead {r['quiet_overhead']:.1%}, "
+                  f"cpu {r['quiet_cpu_overhead']:.1%}"
+                  + (f", par {r['quiet_parallel_overhead']:.1%}, par cpu "
+                     f"{r['quiet_parallel_cpu_overhead']:.1%}" if "quiet_parallel_overhead" in r
+                     else ""))
     print(f"medians of {result['rows'][0]['repeats']} alternated runs; overhead = sweep wall "
           f"x workers / loop wall - 1 (target < {result['targets']['overhead_at_1e5']:.0%} at "
           f"10^5 steps); par = against as many plain loops at once as workers; others = cores "
