@@ -31,9 +31,10 @@ On a ``distributed`` cluster (:func:`scenarios.executor.dask_client`): by defaul
 with a worker process per core, or an existing one by address, or the caller's client. Short
 cells run as ensembles (:func:`run_cells`, grouped by :func:`ensembles`): several cells, in
 cell order, in one task, so that a sweep of 10^5-step cells does not pay the scheduler and a
-file write per cell; the tasks shrink to one cell as the sweep ends. A worker that dies mid-task loses that task, which the scheduler gives to
-another worker; an ensemble that kills its workers is split and its cells run one by one, so
-that only the culprit is recorded as failed. Each row records the worker that ran it.
+file write per cell; the tasks shrink to one cell as the sweep ends. A worker that dies
+mid-task loses that task, which the scheduler gives to another worker; an ensemble that kills
+its workers is split and its cells run one by one, so that only the culprit is recorded as
+failed. Each row records the worker that ran it.
 """
 
 from __future__ import annotations

@@ -11,8 +11,9 @@ scheduler and client, whose threads would tick inside the loop), after the same 
 worker's (:data:`WARM_CELLS` cells of 1000 steps): for each cell, its generators from
 ``SeedSequence(seed, spawn_key=(point, 0))``, ``FarmerModel(...)``, ``run(steps)``,
 ``np.var(model.datacollector.series["ret"])``, the per-cell work of the sweep's variance
-measure (``model.results()`` would build a DataFrame the sweep does not: 1.2% of a 10^5-step
-cell, a cost the baseline should not carry). Its numbers equal the sweep's: checked. With
+measure (``model.results()`` would build a DataFrame the sweep does not: about 1% of a
+10^5-step cell's CPU time, a cost the baseline should not carry). Its numbers equal the
+sweep's: checked. With
 more than one worker, ``workers`` such loops also run at once, each over a consecutive share
 of the cells: the plain way to use the machine's cores without a sweep, which pays what two
 simulations running side by side cost the hardware and nothing of the sweep's.
