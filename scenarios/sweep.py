@@ -307,9 +307,16 @@ def _worker_name() -> str:
         return f"local:{socket.gethostname()}:{os.getpid()}"
 
 
+#: The fields of a sweep's specification a cell reads (its parameters come with the cell):
+#: what a task carries of it, not the whole grid or list of points once per task.
+_CELL_FIELDS = ("seed", "steps", "engine", "measures")
+
+
 def run_cell(spec_dict: dict, cell_id: str, point: int, replicate: int, params: dict) -> dict:
     """Run one cell and return its row (a task: any worker can run it; it never raises).
 
+    ``spec_dict`` is the sweep's ``SweepSpec.to_dict()``, or only the fields a cell reads of
+    it: ``seed``, ``steps``, ``engine`` and ``measures``.
     BLAS runs on one thread (:func:`scenarios.common.single_threaded`), so the row is the same
     to the bit on any worker and in this process.
     """
@@ -577,7 +584,9 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
     bar = progress_bar(len(cells), show, desc=spec.name, unit="cell")
     if bar is not None:
         bar.update(len(cells) - len(todo))
-    spec_dict, digest, folder = spec.to_dict(), spec.digest, out / "cells"
+    # Not the whole spec: 10^4 explicit points pickle to 260 kB (6 ms), once for every task.
+    spec_dict = {k: v for k, v in spec.to_dict().items() if k in _CELL_FIELDS}
+    digest, folder = spec.digest, out / "cells"
     frames = None  # file -> its rows, of every cell file: read once, kept as they are written
     try:
         if todo:
