@@ -31,9 +31,10 @@ On a ``distributed`` cluster (:func:`scenarios.executor.dask_client`): by defaul
 with a worker process per core, or an existing one by address, or the caller's client. Short
 cells run as ensembles (:func:`run_cells`, grouped by :func:`ensembles`): several cells, in
 cell order, in one task, so that a sweep of 10^5-step cells does not pay the scheduler and a
-file write per cell. A worker that dies mid-task loses that task, which the scheduler gives to
-another worker; an ensemble that kills its workers is split and its cells run one by one, so
-that only the culprit is recorded as failed. Each row records the worker that ran it.
+file write per cell; the tasks shrink to one cell as the sweep ends. A worker that dies
+mid-task loses that task, which the scheduler gives to another worker; an ensemble that kills
+its workers is split and its cells run one by one, so that only the culprit is recorded as
+failed. Each row records the worker that ran it.
 """
 
 from __future__ import annotations
@@ -306,9 +307,16 @@ def _worker_name() -> str:
         return f"local:{socket.gethostname()}:{os.getpid()}"
 
 
+#: The fields of a sweep's specification a cell reads (its parameters come with the cell):
+#: what a task carries of it, not the whole grid or list of points once per task.
+_CELL_FIELDS = ("seed", "steps", "engine", "measures")
+
+
 def run_cell(spec_dict: dict, cell_id: str, point: int, replicate: int, params: dict) -> dict:
     """Run one cell and return its row (a task: any worker can run it; it never raises).
 
+    ``spec_dict`` is the sweep's ``SweepSpec.to_dict()``, or only the fields a cell reads of
+    it: ``seed``, ``steps``, ``engine`` and ``measures``.
     BLAS runs on one thread (:func:`scenarios.common.single_threaded`), so the row is the same
     to the bit on any worker and in this process.
     """
@@ -383,14 +391,18 @@ def _number(value):
 
 
 # ----------------------------------------------------------------------------- storage
-def _write_rows(path: Path, rows: list[dict]) -> None:
-    """Write the rows of finished cells as one Parquet file, atomically and durably."""
+def _write_rows(path: Path, rows: list[dict]):
+    """Write the rows of finished cells as one Parquet file, atomically and durably.
+
+    Returns the Arrow table written, so that the driver need not read the file back.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     table = pa.Table.from_pylist(rows)
     with atomic_path(path, durable=True) as tmp:
         pq.write_table(table, tmp)
+    return table
 
 
 def _fsync_folder(folder: Path) -> None:
@@ -457,14 +469,25 @@ def _drop_cells(folder: Path, drop: set) -> None:
 
 def load_table(out):
     """Every finished cell under ``out`` as a DataFrame, in cell order."""
-    import pandas as pd
+    return _table_of(_read_frames(sorted((Path(out) / "cells").glob("*.parquet"))))
+
+
+def _read_frames(files) -> dict:
+    """``file -> its rows as a DataFrame``."""
     import pyarrow.parquet as pq
 
-    files = sorted((Path(out) / "cells").glob("*.parquet"))
-    if not files:
+    return {path: pq.read_table(path).to_pandas() for path in files}
+
+
+def _table_of(frames: dict):
+    """One table of the cell files' frames (``file -> frame``): joined in the order of the
+    files' names, then sorted by cell; :func:`load_table` and a finishing sweep both build
+    theirs here, so that a sweep returns what reading its folder gives."""
+    import pandas as pd
+
+    if not frames:
         return pd.DataFrame()
-    frames = [pq.read_table(f).to_pandas() for f in files]
-    table = pd.concat(frames, ignore_index=True)
+    table = pd.concat([frames[path] for path in sorted(frames)], ignore_index=True)
     return table.sort_values(["point", "replicate"]).reset_index(drop=True)
 
 
@@ -476,15 +499,24 @@ TASK_STEPS = 2_000_000
 def ensembles(cells: list, steps: int, workers: int, task_steps: int = TASK_STEPS) -> list:
     """Group cells (in order, so a point's replicates stay together) into tasks.
 
-    A task gets ``task_steps // steps`` cells, but no more than keeps about four tasks per
-    worker (so that no worker idles while the last long task finishes) and at least one.
+    Tasks shrink as the sweep goes on (factoring): a round of ``workers`` tasks shares half of
+    the cells still ungrouped, each task at most ``task_steps // steps`` cells and at least
+    one. The first tasks are long enough for their fixed costs not to count, and the last
+    ones hold a cell each, so that a worker that finishes early waits for at most about one
+    cell's run on another, not for a whole long task (equal tasks of four cells, 10^5 steps
+    each, left that much of a worker idle whenever the two workers' shares did not end
+    together).
     """
-    if not cells:
-        return []
     per_task = max(1, task_steps // max(steps, 1))
-    balance = math.ceil(len(cells) / (4 * max(1, workers)))
-    size = max(1, min(per_task, balance))
-    return [cells[i : i + size] for i in range(0, len(cells), size)]
+    workers = max(1, workers)
+    groups, start = [], 0
+    while start < len(cells):
+        size = max(1, min(per_task, math.ceil((len(cells) - start) / (2 * workers))))
+        for _ in range(workers):
+            if start < len(cells):
+                groups.append(cells[start : start + size])
+                start += size
+    return groups
 
 
 def _failed_row(cell, exc) -> dict:
@@ -552,7 +584,10 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
     bar = progress_bar(len(cells), show, desc=spec.name, unit="cell")
     if bar is not None:
         bar.update(len(cells) - len(todo))
-    spec_dict = spec.to_dict()
+    # Not the whole spec: 10^4 explicit points pickle to 260 kB (6 ms), once for every task.
+    spec_dict = {k: v for k, v in spec.to_dict().items() if k in _CELL_FIELDS}
+    digest, folder = spec.digest, out / "cells"
+    frames = None  # file -> its rows, of every cell file: read once, kept as they are written
     try:
         if todo:
             from distributed import as_completed
@@ -560,14 +595,22 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
             with dask_client(scheduler, workers, client) as ex:
                 n_workers = len(ex.scheduler_info().get("workers", {})) or (workers or 1)
 
-                def submit(group):
-                    key = f"cells-{spec.digest}-{group[0][0]}+{len(group)}"
-                    return ex.submit(run_cells, spec_dict, group, pure=False, key=key)
+                def key(group):
+                    return f"cells-{digest}-{group[0][0]}+{len(group)}"
 
-                futures = {}
-                for group in ensembles(todo, spec.steps, n_workers):
-                    futures[submit(group)] = group
+                def submit(group):
+                    return ex.submit(run_cells, spec_dict, group, pure=False, key=key(group))
+
+                # One message for every task (they run in this order): submitted one by one,
+                # the client batches them every 10 ms and the second worker starts its first
+                # task that much after the first worker.
+                groups = ensembles(todo, spec.steps, n_workers)
+                futures = dict(zip(ex.map(run_cells, [spec_dict] * len(groups), groups,
+                                          key=[key(g) for g in groups], pure=False), groups))
                 pending = as_completed(list(futures))
+                # The files of earlier runs are read while the workers compute, and the new
+                # ones are kept as written: the table at the end reads nothing back.
+                frames = _read_frames(sorted(folder.glob("*.parquet")))
                 # The cells of an ensemble that killed its workers run again alone, one at a
                 # time, so that a death is blamed on the cell that caused it, not on its
                 # ensemble's other cells.
@@ -585,7 +628,8 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
                         else:
                             rows = [_failed_row(group[0], exc)]
                     if rows:
-                        _write_rows(_file_for(out / "cells", rows), rows)
+                        path = _file_for(folder, rows)
+                        frames[path] = _write_rows(path, rows).to_pandas()
                         if bar is not None:
                             bar.update(len(rows))
                     if solo and solo_future is None:
@@ -596,7 +640,7 @@ def run_sweep(spec: SweepSpec, out, *, client=None, scheduler: str | None = None
     finally:
         if bar is not None:
             bar.close()
-    table = load_table(out)
+    table = load_table(out) if frames is None else _table_of(frames)
     import pyarrow as pa
     import pyarrow.parquet as pq
 
