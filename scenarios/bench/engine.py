@@ -160,11 +160,17 @@ _CHILD_PATH = "import sys, importlib; sys.path.insert(0, sys.argv.pop(1)); "
 _CHILD = _CHILD_PATH + "importlib.import_module(sys.argv.pop(1)).main(sys.argv[1:])"
 
 
+def child_command(module: str, *args) -> list:
+    """The command that runs ``module.main(["--child", *args])`` in a new Python process,
+    importing the code from :data:`PROJECT_ROOT`."""
+    return [sys.executable, "-c", _CHILD, PROJECT_ROOT, module, "--child", *map(str, args)]
+
+
 def spawn_child(module: str, args, cache_dir: str, what: str) -> dict:
     """Run ``module.main(["--child", *args])`` in a new process (the numba cache in
     ``cache_dir``) and return the JSON its last line prints; ``what`` names it in an error."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    cmd = [sys.executable, "-c", _CHILD, PROJECT_ROOT, module, "--child", *map(str, args)]
+    cmd = child_command(module, *args)
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"benchmark child {what} failed:\n{done.stderr}")

@@ -135,13 +135,12 @@ class _Loops:
     """Plain loops in processes of their own: ``shares`` consecutive shares of the cells."""
 
     def __init__(self, steps: int, cells: int, shares: int):
-        from .engine import _CHILD, PROJECT_ROOT
+        from .engine import child_command
 
         bounds = [cells * k // shares for k in range(shares + 1)]
         self.children = [subprocess.Popen(
-            [sys.executable, "-c", _CHILD, PROJECT_ROOT, "scenarios.bench.sweep", "--child",
-             str(steps), str(lo), str(hi - lo)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            text=True) for lo, hi in zip(bounds, bounds[1:])]
+            child_command("scenarios.bench.sweep", steps, lo, hi - lo), stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE, text=True) for lo, hi in zip(bounds, bounds[1:])]
         for child in self.children:
             if child.stdout.readline().strip() != "ready":
                 self.close()
