@@ -83,7 +83,8 @@ def sample_stream(stream, cursor, members, bin_ptr, bin_rate, out):
     """:func:`sample_active` for a plan without thinning draws, its exponentials read from
     ``stream[cursor:]`` instead of drawn: the same active set as from a generator whose next
     exponentials are those. Returns ``(k, cursor after)``, the cursor -1 if the stream ran
-    out (``out`` is then incomplete)."""
+    out (``out`` is then incomplete). Its loop is :func:`sample_active`'s with the draw
+    replaced by a read; ``tests/market/test_lyapunov.py`` holds the two to the same sets."""
     k = 0
     for b in range(bin_rate.size):
         lo = bin_ptr[b]

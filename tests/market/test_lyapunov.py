@@ -795,10 +795,10 @@ def test_a_collapsed_recording_is_not_kept():
     assert res.exponent == -math.inf and replay.key is None
 
 
-def test_critical_capital_is_the_same_with_and_without_replay(monkeypatch):
+@pytest.fixture
+def kernel_modes(monkeypatch):
+    """The ``replay_mode`` of every call of the Lyapunov kernel, in order (the kernel runs)."""
     import market.lyapunov as lyap
-
-    import market.kernels as kernels
 
     modes = []
     kernel = lyap.largest_exponent_kernel
@@ -808,6 +808,14 @@ def test_critical_capital_is_the_same_with_and_without_replay(monkeypatch):
         return kernel(*a)
 
     monkeypatch.setattr(lyap, "largest_exponent_kernel", spy)
+    return modes
+
+
+def test_critical_capital_is_the_same_with_and_without_replay(monkeypatch, kernel_modes):
+    import market.kernels as kernels
+    import market.lyapunov as lyap
+
+    modes = kernel_modes
     args = dict(steps=20_000, rng=5, bracket=(0.05, 0.5))
     kept = critical_capital(10, 10, 0.3, (1, 4), **args)
     assert modes[0] == kernels.RECORD and set(modes[1:]) == {kernels.REPLAY}
@@ -847,18 +855,11 @@ def test_capital_curve_is_largest_lyapunov_at_each_capital_on_one_seed():
 
 
 
-def test_streamed_exponentials_give_the_sampled_result_to_the_bit(monkeypatch):
+def test_streamed_exponentials_give_the_sampled_result_to_the_bit(monkeypatch, kernel_modes):
     import market.kernels as kernels
     import market.lyapunov as lyap
 
-    modes = []
-    kernel = lyap.largest_exponent_kernel
-
-    def spy(*a):
-        modes.append(a[-4])
-        return kernel(*a)
-
-    monkeypatch.setattr(lyap, "largest_exponent_kernel", spy)
+    modes = kernel_modes
     stream = lyap._Stream()
     for p in (0.3, 0.1, 0.5, 1.0):  # growing, shrinking, growing again; p = 1 draws nothing
         modes.clear()
