@@ -446,19 +446,12 @@ def _simulated_params(args) -> dict:
 def cmd_facts(args) -> int:
     from market import MarketDivergence
 
-    from .daily import model_keywords
     from .facts import facts
 
     data = args.data if args.data is not None else ([] if args.simulate else ["sp500"])
     simulate = None
     if args.simulate:
         simulate = _simulated_params(args)
-        try:  # refused before any data is read
-            model_keywords(args.model, simulate)
-        except ValueError as exc:
-            if args.model == "farmer":
-                raise
-            raise ValueError(str(exc).replace("parameters: ", "--param: ", 1)) from None
     elif args.param or args.model != "farmer":
         raise ValueError("--model: --model and --param choose the simulated market: add "
                          "--simulate")
@@ -471,6 +464,11 @@ def cmd_facts(args) -> int:
     except MarketDivergence as exc:
         print(f"{args.prog}: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
+    except ValueError as exc:
+        # The threshold market's parameters come from --param: its refusals name that flag.
+        if args.model == "farmer" or not str(exc).startswith("parameters: "):
+            raise
+        raise ValueError(str(exc).replace("parameters: ", "--param: ", 1)) from None
     if args.json:
         _print_json(table.to_dict())
     else:

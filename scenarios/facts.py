@@ -36,7 +36,8 @@ def facts(data=("sp500",), *, simulate: dict | None = None, model: str = "farmer
         given).
     simulate : dict, optional
         Parameters of ``model`` (:func:`scenarios.daily.simulate_daily`): a simulated series
-        labelled ``"<model> (simulated)"`` is added.
+        labelled ``"<model> (simulated)"`` is added. Bad parameters are refused
+        (:func:`scenarios.daily.model_keywords`) before any source is read.
     steps_per_day : int
         Model steps summed into one daily return.
     days : int, optional
@@ -57,7 +58,7 @@ def facts(data=("sp500",), *, simulate: dict | None = None, model: str = "farmer
     """
     from market.io import atomic_write
 
-    from .daily import simulate_daily
+    from .daily import model_keywords, simulate_daily
 
     if isinstance(data, (str, Path)):
         data = [data]
@@ -66,6 +67,8 @@ def facts(data=("sp500",), *, simulate: dict | None = None, model: str = "farmer
         raise ValueError("source: give a data source (sp500, nasdaq or a file) or --simulate")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
+    if simulate is not None:
+        model_keywords(model, simulate)  # bad parameters refused before any data is read
     series, volume = {}, {}
     for source in data:
         prices = load_prices(source, date_column=date_column, price_column=price_column,

@@ -136,3 +136,11 @@ def test_the_threshold_market_beside_the_index_is_the_one_python_simulates():
     table_1 = facts([], simulate={}, model="farmer-joshi", days=1000, bootstrap=5,
                     seed=2).to_dict()
     assert table_1["farmer-joshi (simulated)"] != ref["farmer-joshi (simulated)"]
+
+
+def test_bad_simulated_parameters_are_refused_before_any_source_is_read(tmp_path):
+    missing = tmp_path / "missing.csv"  # reading it would fail with another message
+    with pytest.raises(ValueError, match=r"^parameters: 'bogus' is not a parameter"):
+        facts([missing], simulate={"bogus": 1}, model="farmer-joshi")
+    with pytest.raises(ValueError, match=r"^parameters: capital.trend is not given"):
+        facts([missing], simulate={"capital.value": 0.1})
