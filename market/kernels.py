@@ -730,7 +730,8 @@ def largest_exponent_kernel(
         The active set of step ``s`` (1-based) is ``replay_rows[replay_ptr[s - 1]:
         replay_ptr[s]]``, in the sampler's order. Unused (any size) with :data:`SAMPLE`.
     replay_rows : ndarray of int32
-        The rows. A recording that does not fit stops recording (the iteration goes on,
+        The rows (int32, as the kernel's own buffer of the active set: populations below
+        2**31 traders, a book of 137 GB). A recording that does not fit stops recording (the iteration goes on,
         sampled as with :data:`SAMPLE`) and is reported by ``recorded``.
     stream : ndarray of float64
         With :data:`STREAM`, the exponentials that ``rng`` would draw next, in order. Unused

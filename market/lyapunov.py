@@ -537,9 +537,10 @@ class _Replay:
         self.ptr = self.rows = None
         self.pending = None
 
-    def plan(self, pop: Population, rng, total: int, sampler=None):
+    def plan(self, pop: Population, rng, total: int, sampler):
         """``(mode, ptr, rows, stream)`` for the kernel: replay if the sets are kept for this
-        key, else record them if they fit in ``max_bytes``, else sample."""
+        key, else record them if they fit in ``max_bytes``, else sample (``sampler`` is
+        unused: the activities, in the key, fix it)."""
         key = (pop.activity.tobytes(), total, repr(rng.bit_generator.state))
         if self.key == key:
             return REPLAY, self.ptr, self.rows, _NO_STREAM

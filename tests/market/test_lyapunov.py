@@ -782,7 +782,7 @@ def test_a_recording_without_room_samples_on_and_is_not_kept():
     assert np.array_equal(run(kernels.REPLAY, ptr, rows)[0], cum)
     # Too big for the budget: not even recorded.
     replay = lyap._Replay(max_bytes=1000)
-    assert replay.plan(pop, np.random.default_rng(4), 2050)[0] == kernels.SAMPLE
+    assert replay.plan(pop, np.random.default_rng(4), 2050, sampler)[0] == kernels.SAMPLE
 
 
 def test_a_collapsed_recording_is_not_kept():
@@ -884,10 +884,15 @@ def test_streamed_exponentials_give_the_sampled_result_to_the_bit(monkeypatch, k
     assert modes == [kernels.STREAM, kernels.SAMPLE]
 
 
-def test_critical_activity_is_the_same_with_and_without_the_stream():
+def test_critical_activity_is_the_same_with_and_without_the_stream(kernel_modes):
+    import market.kernels as kernels
+
     args = dict(steps=20_000, rng=5, bracket=(0.1, 0.9))
     kept = critical_activity(10, 10, 0.2, (1, 4), **args)
+    assert set(kernel_modes) == {kernels.STREAM}
+    kernel_modes.clear()
     drawn = critical_activity(10, 10, 0.2, (1, 4), replay_bytes=0, **args)
+    assert set(kernel_modes) == {kernels.SAMPLE}
     assert kept.to_dict() == drawn.to_dict()
     with pytest.raises(ValueError, match="replay_bytes"):
         critical_activity(10, 10, 0.2, (1, 4), replay_bytes=-1, **args)
