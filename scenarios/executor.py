@@ -16,6 +16,15 @@ its defaults, keeps an idle LocalCluster of two workers at 0.17 of a core (the w
 statistical profiler every 10 ms, an event-loop tick every 20 ms in every process, memory
 and system monitors), 8.5% of this 2-core machine taken from the cells; with these settings
 0.023 (CPU seconds of the driver and the worker processes over 15 idle seconds, psutil).
+
+Its workers also start without Dask's ``MALLOC_TRIM_THRESHOLD_=65536`` (unless the caller's
+environment sets it). That setting makes glibc give freed memory back at once, and it also
+turns off glibc's adaptive threshold for ``mmap``. Then every large array a worker allocates
+gets fresh pages, which the kernel must fault in and zero. On ``python run.py paper`` this
+took the minor page faults from 4.0 to 0.95 million and the system time from 24.4 to 14.1 CPU
+seconds (``/usr/bin/time -v``, 2026-12-18). A serial run of the same paper has 0.67 million.
+The memory stays with the worker until the worker exits, and the workers of a local cluster
+live only as long as the ``with`` block.
 """
 
 from __future__ import annotations
@@ -36,6 +45,8 @@ LOCAL_CLUSTER_CONFIG = {
     "distributed.admin.tick.interval": "500ms",
     "distributed.worker.memory.monitor-interval": "1s",
     "distributed.admin.system-monitor.interval": "2s",
+    # None unsets it (the module docstring says why).
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
 }
 
 

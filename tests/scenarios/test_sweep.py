@@ -428,7 +428,7 @@ def test_an_ensemble_that_kills_its_worker_is_split_and_only_the_culprit_fails(t
     assert ok.to_dict() == {c: d for c, d in draws.items() if c != culprit}
 
 
-def test_the_local_cluster_runs_with_its_own_dask_settings_and_leaves_the_callers():
+def test_the_local_cluster_runs_with_its_own_dask_settings_and_leaves_the_callers(monkeypatch):
     import dask
     import distributed  # noqa: F401 (its defaults join dask's configuration)
 
@@ -439,11 +439,17 @@ def test_the_local_cluster_runs_with_its_own_dask_settings_and_leaves_the_caller
 
     before = settings()
     assert before != LOCAL_CLUSTER_CONFIG  # else the test would prove nothing
+    # A cluster of Dask's defaults (the fixture above) leaves it in this process's environment.
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     with dask_client(workers=1) as client:
         seen = client.run(settings)
         assert settings() == before
         ticks = client.run(lambda dask_worker: dask_worker.periodic_callbacks["tick"]
                            .callback_time)
+        trim = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
     assert list(seen.values()) == [LOCAL_CLUSTER_CONFIG]
     assert list(ticks.values()) == [500]  # milliseconds: the worker was built with them
     assert settings() == before
+    # Dask's default sets it in every worker, and in the driver's own environment.
+    assert "MALLOC_TRIM_THRESHOLD_" not in os.environ
+    assert list(trim.values()) == [None]
