@@ -806,17 +806,18 @@ def largest_exponent_kernel(
         lagged = 0.0
         for j in range(k):
             i = rows[first + j]
+            # Choices between computed values, not branches: value investors and trend
+            # followers come in random order, so a branch on the sign or the lag is
+            # mispredicted. Same sums to the bit (0.59 against 0.62 s for 5 x 10^5 steps of
+            # the paper's critical market, 2026-12-18).
             w = w_r[i]
-            if w > 0.0:
-                pos += w
-            elif w < 0.0:
-                neg -= w
+            pos = pos + w if w > 0.0 else pos
+            neg = neg - w if w < 0.0 else neg
             theta = lag[i]
-            if theta != 0:
-                idx = head - theta
-                if idx < 0:
-                    idx += d
-                lagged += w_lag[i] * buf[idx]
+            idx = head - theta
+            if idx < 0:
+                idx += d
+            lagged = lagged + w_lag[i] * buf[idx] if theta != 0 else lagged
         new = (pos - neg) * buf[head] + lagged
         head += 1
         if head == d:
