@@ -229,7 +229,7 @@ def largest_lyapunov(
     """Largest Lyapunov exponent of the random companion map ``X_{n+1} = J(n) X_n``.
 
     A unit tangent vector, drawn from ``rng``, is iterated with the active sets drawn by the
-    engine's sampler (:func:`market.kernels.sample_active`) from the same generator. The
+    engine's sampler (:func:`market.kernels.sample_rows`) from the same generator. The
     window is kept as a ring buffer of length ``theta_max + 1``: applying ``J(n)`` computes the
     one new component from the active traders and shifts the rest, so a step costs
     O(active traders). The log of the norm is accumulated at every renormalisation.

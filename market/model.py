@@ -452,18 +452,11 @@ class FarmerModel(mesa.Model):
         if self._plan is None or self._plan_version != book.version:
             activity = book.effective_activity()
             sampler = ActivationSampler(activity)
-            ptr = sampler.bin_ptr
             members = sampler.members
-            if sampler.n_bins:
-                exact = np.minimum.reduceat(sampler.accept, ptr[:-1]) >= 1.0
-                # A bin whose members are consecutive rows needs no lookup of members.
-                step = np.diff(members) == 1
-                breaks = np.concatenate([[0], np.cumsum(~step)])  # increments at each gap
-                first = np.where(breaks[ptr[:-1]] == breaks[ptr[1:] - 1], members[ptr[:-1]], -1)
-            else:
-                exact = np.zeros(0, dtype=bool)
-                first = np.zeros(0, dtype=np.int64)
-            self._plan = (sampler, exact, first.astype(np.int64),
+            # Bins without thinning draws, and bins whose members are consecutive rows (no
+            # lookup of members): the kernel's shortcuts.
+            exact, first = kernels.plan_shortcuts(members, sampler.bin_ptr, sampler.accept)
+            self._plan = (sampler, exact, first,
                           np.empty(max(1, members.size), np.int64),
                           np.empty(max(1, sampler.members.size)), float(activity.sum()))
             self._plan_version = book.version

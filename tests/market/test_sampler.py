@@ -13,7 +13,7 @@ import pytest
 from scipy import stats
 
 from market import ActivationSampler
-from market.kernels import sample_active
+from market.kernels import plan_shortcuts, sample_active, sample_rows
 from market.sampler import MAX_EXACT_BINS
 
 
@@ -40,6 +40,58 @@ ACTIVITIES = {
 def compiled_draw(sampler, rng, out):
     return sample_active(rng, sampler.members, sampler.bin_ptr, sampler.bin_rate,
                          sampler.accept, out)
+
+
+#: Plans for the shortcuts of ``sample_rows``: every pairing of a bin with or without thinning
+#: draws and with or without consecutive members (besides those of ACTIVITIES).
+SHORTCUT_CASES = {
+    **ACTIVITIES,
+    # two exact bins whose members interleave: rows 0, 2, 4, ... and 1, 3, 5, ...
+    "interleaved": np.tile([0.1, 0.2], 100),
+    # more values than exact bins, all in one octave: one thinned bin of consecutive rows
+    "one_octave": np.linspace(0.26, 0.49, MAX_EXACT_BINS + 10),
+    # a thinned bin of consecutive rows behind an always-active one and inactive rows
+    "mixed_blocks": np.r_[np.ones(7), np.zeros(3), np.linspace(0.3, 0.45, MAX_EXACT_BINS + 5)],
+}
+
+
+def _reference_shortcuts(sampler):
+    ptr = sampler.bin_ptr
+    exact, first = [], []
+    for lo, hi in zip(ptr[:-1], ptr[1:]):
+        rows = sampler.members[lo:hi]
+        exact.append(bool(np.all(sampler.accept[lo:hi] >= 1.0)))
+        first.append(int(rows[0]) if np.all(np.diff(rows) == 1) else -1)
+    return exact, first
+
+
+@pytest.mark.parametrize("name", list(SHORTCUT_CASES))
+def test_the_sampler_with_shortcuts_draws_what_sample_active_draws(name):
+    # The Lyapunov kernels sample with sample_rows: the same sets from the same numbers.
+    p = SHORTCUT_CASES[name]
+    sampler = ActivationSampler(p)
+    exact, first = plan_shortcuts(sampler.members, sampler.bin_ptr, sampler.accept)
+    assert (exact.tolist(), first.tolist()) == _reference_shortcuts(sampler)
+    g_ref, g_new = np.random.default_rng(7), np.random.default_rng(7)
+    out_ref = np.empty(p.size, dtype=np.int64)
+    out_new = np.empty(p.size, dtype=np.int64)
+    for _ in range(800):
+        k = compiled_draw(sampler, g_ref, out_ref)
+        assert sample_rows(g_new, sampler.members, sampler.bin_ptr, sampler.bin_rate,
+                           sampler.accept, exact, first, out_new) == k
+        assert np.array_equal(out_ref[:k], out_new[:k])
+    assert g_ref.bit_generator.state == g_new.bit_generator.state
+
+
+def test_the_shortcut_cases_cover_every_kind_of_bin():
+    # Else the test above could pass without running a shortcut (or the path without it).
+    kinds = set()
+    for p in SHORTCUT_CASES.values():
+        sampler = ActivationSampler(p)
+        for (e, f), c in zip(zip(*_reference_shortcuts(sampler)), sampler.bin_rate):
+            if c != -1.0:
+                kinds.add((e, f >= 0))
+    assert kinds == {(True, True), (True, False), (False, True), (False, False)}
 
 
 @pytest.mark.parametrize("name", list(ACTIVITIES))
