@@ -575,9 +575,9 @@ class _Stream:
     own. The buffer is reserved at ``max_bytes`` once per seed and filled as far as the
     evaluations need: the operating system maps its pages as they are first written, so a
     search whose evaluations need more numbers each time neither copies what it holds nor
-    maps fresh pages for it (each mapped page costs a fault and zeroing: 0.48 + 0.36 + 0.55 s
-    of buffer work in a paper-sized search with a buffer grown by doubling, against one
-    fill).
+    maps fresh pages for it. Each mapped page costs a fault and zeroing: in a paper-sized
+    search (``critical_activity`` of the critical market, 5 x 10^5 steps) the buffer work took
+    1.4 s when the buffer was reallocated as it grew, 0.89 s reserved once (2026-12-18).
     """
 
     def __init__(self, max_bytes: int | None = None):
