@@ -228,3 +228,40 @@ def test_reinvest_every_three_steps_against_a_market_computed_by_hand(engine):
     np.testing.assert_allclose(frame["capital_trend"], [s[2:].sum() for s in sweeps],
                                rtol=1e-10)
     assert len({tuple(s) for s in sweeps}) > 5  # the capitals really moved
+
+
+@pytest.mark.parametrize("engine", ["agents", "compiled"])
+def test_each_sweep_records_the_row_order_sums_of_capital_by_kind_to_the_bit(engine):
+    """The recorder's totals are ``sum c_i`` over live rows of a kind, added in row order
+    (what ``sweep_capital`` promises), and its counts those with ``c_i > 0``: checked after
+    every sweep against the book, in a market whose kinds alternate row by row (joins), with
+    rows that left and traders that are ruined."""
+    every = 5
+    model = FarmerModel(6, 6, capital=0.2, activity=0.6, lag=(1, 4), value_noise=0.1, rng=21,
+                        capital_rule=Reinvest(rate=4.0, every=every, cap=0.5))
+    for j in range(10):
+        if j % 2:
+            ValueInvestor(model, 0.05 + 0.01 * j, 0.7)
+        else:
+            TrendFollower(model, 0.05 + 0.01 * j, 0.7, 2)
+    model.traders[3].remove()
+    model.traders[15].remove()
+    ruined = 0
+    for _ in range(30):
+        model.run(every, engine=engine)
+        book = model.trader_book
+        live = book.live_rows()
+        cap = book.records[live, 0]
+        kind = book.kind_code[live]
+        frame = model.capital_frame()
+        for code, name in ((0, "value"), (1, "trend")):
+            expected = 0.0
+            for c in cap[kind == code]:
+                expected += c
+            assert frame[f"capital_{name}"].iloc[-1] == expected
+            assert frame[f"traders_{name}"].iloc[-1] == int((cap[kind == code] > 0).sum())
+        ruined = int((cap == 0).sum())
+    assert ruined > 0  # else the counts were never tested below the number of traders
+    # The kinds change from row to row many times (each change stores one running total and
+    # resumes another).
+    assert np.count_nonzero(np.diff(book.kind_code[live])) >= 6
