@@ -9,6 +9,7 @@ every file written here).
 from __future__ import annotations
 
 import math
+import numbers
 import threading
 import time
 from dataclasses import dataclass, field
@@ -269,16 +270,22 @@ def is_dask_client(executor) -> bool:
     return type(executor).__module__.startswith("distributed")
 
 
-def map_tasks(executor, func, arguments: list, progress=None, priority: int = 0) -> list:
+def map_tasks(executor, func, arguments: list, progress=None, priority=0) -> list:
     """``[func(*args) for args in arguments]``, on ``executor`` when one is given.
 
     ``executor`` is None (run here, in order), a ``distributed.Client`` or any
     ``concurrent.futures.Executor``. Every task gets its own arguments, generators included,
     so the results do not depend on where or in what order the tasks ran. Results come back
     in the order of ``arguments``; ``progress`` (a bar) is advanced as each one arrives.
-    ``priority`` (Dask only) puts long tasks at the head of a shared cluster's queue, so that
-    the last one to finish is not a long one started late.
+    ``priority`` (Dask only; one int for every task, or one per task) puts long tasks at the
+    head of a shared cluster's queue, so that the last one to finish is not a long one
+    started late.
     """
+    if isinstance(priority, numbers.Integral):
+        priority = [int(priority)] * len(arguments)
+    elif len(priority) != len(arguments):
+        raise ValueError(f"priority: expected one int or one per task ({len(arguments)}), "
+                         f"got {len(priority)}")
     if executor is None:
         out = []
         for args in arguments:
@@ -288,7 +295,7 @@ def map_tasks(executor, func, arguments: list, progress=None, priority: int = 0)
         return out
     if is_dask_client(executor):
         futures = [executor.submit(single_threaded, func, *args, pure=False,
-                                   priority=priority) for args in arguments]
+                                   priority=rank) for args, rank in zip(arguments, priority)]
     else:
         futures = [executor.submit(single_threaded, func, *args) for args in arguments]
     out = []

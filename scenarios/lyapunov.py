@@ -152,7 +152,10 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
                         np.random.default_rng(draw_seeds[d].spawn(1)[0]),
                         (float(caps[0]), float(caps[-1])), (float(acts[0]), float(acts[-1]))))
               for d in range(lag_draws)]
-    done = map_tasks(executor, _call, tasks, progress)
+    # The searches (several seconds each) ahead of the grid's short tasks: on a shared
+    # cluster the scenario then ends with short tasks, not with a search started late.
+    done = map_tasks(executor, _call, tasks, progress,
+                     priority=[1] + [0] * points + [3] * lag_draws)
     if progress is not None:
         progress.close()
     rows = done[0] + done[1: 1 + points]
