@@ -251,13 +251,44 @@ def book_fill(rec, i, omega, price, step):
 
     The one fill booking of the package (``agents.book``, "Money, in log units"), used by both
     engines: ``holdings += omega``, ``cash -= omega * price``, the last order, one more
-    activation and the step.
+    activation and the step. :func:`run_market` books the fills of its always-active block in
+    two parts, :func:`book_ledger` at every step and :func:`settle_block` once a call, which
+    leave the rows as this function at every step would.
     """
-    rec[i, _HOLDINGS] += omega
-    rec[i, _CASH] -= omega * price
+    book_ledger(rec, i, omega, price)
     rec[i, _LAST_ORDER] = omega
     rec[i, _ACTIVATIONS] += 1.0
     rec[i, _LAST_STEP] = step
+
+
+@nb.njit(cache=True, inline="always")
+def book_ledger(rec, i, omega, price):
+    """The part of :func:`book_fill` that changes from step to step: holdings and cash."""
+    rec[i, _HOLDINGS] += omega
+    rec[i, _CASH] -= omega * price
+
+
+@nb.njit(cache=True, inline="always")
+def book_block(rec, base0, n_block, orders, price):
+    """:func:`book_ledger` of ``orders[j]`` at ``price`` on each row ``base0 + j``,
+    ``j < n_block``."""
+    for j in range(n_block):
+        book_ledger(rec, nb.uint64(base0 + j), orders[j], price)
+
+
+@nb.njit(cache=True, inline="always")
+def settle_block(rec, base0, n_block, orders, done, last_step):
+    """The rest of :func:`book_fill` for rows ``base0 .. base0 + n_block - 1``, filled (with
+    :func:`book_ledger`) at each of the ``done >= 1`` steps up to ``last_step``: the last
+    order ``orders[j]`` (that of step ``last_step``), ``done`` more activations (one addition
+    of the integer ``done``, exact in float64 as ``done`` additions of 1 are, below 2**53) and
+    the step."""
+    extra = float(done)
+    for j in range(n_block):
+        i = nb.uint64(base0 + j)
+        rec[i, _LAST_ORDER] = orders[j]
+        rec[i, _ACTIVATIONS] += extra
+        rec[i, _LAST_STEP] = last_step
 
 
 @nb.njit(cache=True)
@@ -280,6 +311,15 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
     row ``n`` (0-based; row n is step n + 1) is written for each step done. ``scratch`` is
     ``(active, orders)``, buffers of at least one entry per sampler member. Returns the status;
     on a divergence the offending step is done and recorded, then the run stops.
+
+    The rows of a first bin of always-active traders on consecutive rows (the "block") are
+    booked as :func:`book_fill` at every step would book them, but not at the same moment:
+    a block row's holdings and cash take the fill of step ``n`` just before its order of
+    step ``n + 1`` is computed, or before a capital sweep, and its last order, activations
+    and last step are written once, when the kernel returns. Within a call they are
+    therefore not current (nothing in the kernel reads them); when it returns, by any exit,
+    the book is that of the steps done. ``tests/market/test_always_active.py`` holds this to
+    the agent engine to the bit.
 
     A trader of a declared strategy (``declared_strategy(sid)``, generated from
     ``book.declared``) orders what ``position_order(sid, i, rec, ext, market, c_i)``
@@ -352,6 +392,17 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             always_tf += 1
     status = DONE
     done = 0
+    # The always-active block's fills are not booked after the price update as the others
+    # are but in the next step's order loop, row by row just before the row's order (the only
+    # read of its holdings: a rule reads its own row), so that each of its rows is visited
+    # once a step instead of twice; and of the five fields of a fill only holdings and cash
+    # are booked at each step, the other three (the last order, the activations and the step,
+    # which nothing in the kernel reads) once, at the return (settle_block). 3.8 instead of
+    # 4.7 ns per trader-step on the Farmer-Joshi Table 1 market (in-process, medians of 9,
+    # 2026-12-18, machine not idle). `pending`: the block's fill of the last step is not
+    # booked yet (it is before a capital sweep, which reads holdings and cash, and at the
+    # return).
+    pending = False
     for s in range(steps):
         if record.on and rec_used + n_members > record.indices.size:
             status = NEED_SPACE
@@ -408,6 +459,8 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         # measured 2026-12-18); the engine-equality tests hold the copies to the bit.
         for j in range(n_direct):
             i = nb.uint64(base0 + j)
+            if pending:
+                book_ledger(rec, i, orders[j], price)
             sid = nb.uint64(int(rec[i, _STRATEGY]))
             c_i = rec[i, _CAPITAL]
             if declared_strategy(sid):
@@ -462,13 +515,11 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         value = value + eta
         # Fills in reverse order (each writes its own row only, so the order changes no
         # value): the rows the order loop read last are still in the cache, and the next
-        # order loop starts with the rows filled last.
+        # order loop starts with the rows filled last. The always-active block's are pending.
         for t in range(k - n_direct):
             j = k - 1 - t
             book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
-        for t in range(n_direct):
-            j = n_direct - 1 - t
-            book_fill(rec, nb.uint64(base0 + j), orders[j], price, step)
+        pending = True
         capital.maker[0] += net * price
         series.price[n] = price
         series.value[n] = value
@@ -488,6 +539,9 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             rec_used += k
             record.ptr[n + 1] = rec_used
         if capital.code == 1 and step % capital.every == 0:
+            if pending:
+                book_block(rec, base0, n_direct, orders, price)
+                pending = False
             sweep_capital(book, price, capital, step)
         done += 1
         if not (math.isfinite(r) and abs(r) <= threshold):
@@ -496,6 +550,12 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         if not (math.isfinite(price) and abs(price) <= threshold):
             status = DIVERGED_PRICE
             break
+    # Every exit (all steps done, NEED_SPACE, a divergence) passes here: the always-active
+    # block's last fill, and what its rows' fills at every step done would have written.
+    if pending:
+        book_block(rec, base0, n_direct, orders, price)
+    if done > 0:
+        settle_block(rec, base0, n_direct, orders, done, start + done)
     state[0] = price
     state[1] = value
     state[2] = r
