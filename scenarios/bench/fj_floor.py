@@ -6,7 +6,10 @@ what no engine can skip: for each trader its parameters, position and signal rea
 trader book's own arrays (``rec`` rows and ``ext``, the layout the compiled engine reads), the
 threshold rule (the arithmetic of ``agents.strategies``, operation for operation), the order
 stored and summed into the net order and the volume one by one in row order; the price and
-value updates with the model's generator; the five fields of every fill written back.
+value updates with the model's generator; the fill of every trader, booked as the compiled
+engine books its always-active block (``market.kernels.run_market``): holdings and cash of a
+step's fill in the next step's order loop, just before the row's order (each row visited once
+a step), the last order, the activations and the step once a call.
 
 What it leaves out is what makes an engine general: the strategy dispatch by id, the
 zero-capital test, the counts by kind, the activation sampler, the other series, the capital
@@ -40,11 +43,15 @@ def floor_steps(rec, ext, n_value, n_rows, series, state, start, steps, rng, liq
     orders = np.empty(n_rows)
     price = state[0]
     value = state[1]
+    pending = False  # the last step's holdings and cash are not booked yet
     for s in range(steps):
         n = start + s
         net = 0.0
         vol = 0.0
         for i in range(n_value):
+            if pending:
+                rec[i, HOLDINGS] += orders[i]
+                rec[i, CASH] -= orders[i] * price
             c = rec[i, CAPITAL]
             x = rec[i, HOLDINGS]
             entry = ext[i, 0]
@@ -61,6 +68,9 @@ def floor_steps(rec, ext, n_value, n_rows, series, state, start, steps, rng, liq
             orders[i] = omega
         for t in range(n_rows - n_value):
             i = nb.uint64(n_value + t)  # unsigned: no code to wrap a negative index around
+            if pending:
+                rec[i, HOLDINGS] += orders[i]
+                rec[i, CASH] -= orders[i] * price
             c = rec[i, CAPITAL]
             x = rec[i, HOLDINGS]
             entry = ext[i, 0]
@@ -82,19 +92,19 @@ def floor_steps(rec, ext, n_value, n_rows, series, state, start, steps, rng, liq
         eta = value_noise * rng.standard_normal() if value_noise > 0 else 0.0
         price = price + r
         value = value + eta
-        step = n + 1
-        for t in range(n_rows):
-            i = nb.uint64(n_rows - 1 - t)
-            omega = orders[i]
-            rec[i, HOLDINGS] += omega
-            rec[i, CASH] -= omega * price
-            rec[i, LAST_ORDER] = omega
-            rec[i, ACTIVATIONS] += 1.0
-            rec[i, LAST_ACTIVE_STEP] = step
+        pending = True
         prices[n] = price
         values[n] = value
         returns[n] = r
         volume[n] = vol
+    if pending:
+        for i in range(n_rows):
+            omega = orders[i]
+            rec[i, HOLDINGS] += omega
+            rec[i, CASH] -= omega * price
+            rec[i, LAST_ORDER] = omega
+            rec[i, ACTIVATIONS] += float(steps)
+            rec[i, LAST_ACTIVE_STEP] = start + steps
     state[0] = price
     state[1] = value
 
