@@ -809,10 +809,11 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="small sizes, for a smoke check")
     bench.add_argument("--repeats", type=_integral(), default=3,
                        help="timed runs per configuration")
-    bench.add_argument("--only", default=None, choices=("calibrate", "sweep"),
+    bench.add_argument("--only", default=None, choices=("calibrate", "sweep", "farmer-joshi"),
                        help="run this benchmark alone (calibrate: the example calibration, "
                        "minutes, not in the default run; sweep: the sweep's overhead; "
-                       "default: all but calibrate)")
+                       "farmer-joshi: the Table 1 threshold market on every engine and the "
+                       "floor kernel; default: all but calibrate)")
     bench.add_argument("--json", action="store_true",
                        help="print the results as JSON (the summary's rows and its Markdown "
                        "included)")

@@ -2,7 +2,7 @@
 
 
 #: Benchmarks that ``run.py bench --only NAME`` runs alone.
-ONLY = ("calibrate", "sweep")
+ONLY = ("calibrate", "sweep", "farmer-joshi")
 
 
 def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
@@ -16,7 +16,9 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
     its Markdown under ``"summary_markdown"``.
 
     ``only="calibrate"`` runs the calibration benchmark alone (:mod:`.calibrate`; minutes, so
-    not part of the default run); ``only="sweep"`` the sweep benchmark alone (:mod:`.sweep`).
+    not part of the default run); ``only="sweep"`` the sweep benchmark alone (:mod:`.sweep`);
+    ``only="farmer-joshi"`` the Farmer-Joshi benchmark alone (:mod:`.farmer_joshi`, under the
+    key ``"farmer_joshi"``), followed by its rows of the summary table.
     """
     import json
 
@@ -27,6 +29,16 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
             from . import sweep as bench_sweep
 
             out = {only: bench_sweep.run(quick=quick, repeats=repeats, echo=not as_json)}
+        elif only == "farmer-joshi":
+            from . import farmer_joshi as bench_fj
+            from .summary import markdown_table, summary_rows, text_table
+
+            out = {"farmer_joshi": bench_fj.run(quick=quick, repeats=repeats,
+                                                echo=not as_json)}
+            rows = summary_rows(out)
+            if not as_json:
+                print(f"\nSummary: median of {repeats} runs and their range (min - max)")
+                print(markdown_table(rows) if markdown else text_table(rows))
         else:
             from . import calibrate as bench_calibrate
 

@@ -219,3 +219,36 @@ def test_a_childs_peak_rss_is_its_own_not_its_large_parents():
     assert held.sum() == held.size
     assert 0 < kb * 1024 < 128 * 2**20
     assert 0 < rss == row["hwm_bytes"] < 128 * 2**20
+
+
+def test_only_farmer_joshi_runs_that_benchmark_alone_then_its_summary_rows(monkeypatch,
+                                                                           capsys):
+    """``run.py bench --only farmer-joshi``: the Farmer-Joshi section and its summary rows."""
+    import importlib
+
+    from scenarios import bench
+    from scenarios.cli import main
+
+    section = _result()["farmer_joshi"]
+    calls = []
+
+    def fj_run(quick=False, repeats=3, echo=True):
+        calls.append((quick, repeats, echo))
+        return section
+
+    def elsewhere(*args, **kwargs):
+        raise AssertionError("only the Farmer-Joshi benchmark may run")
+
+    monkeypatch.setattr(bench_fj, "run", fj_run)
+    for name in ("engine", "sweep", "store", "analysis"):
+        monkeypatch.setattr(importlib.import_module(f"scenarios.bench.{name}"), "run", elsewhere)
+    out = bench.run_all(only="farmer-joshi", repeats=3)
+    assert list(out) == ["farmer_joshi"] and calls == [(False, 3, True)]
+    printed = capsys.readouterr().out
+    expected = text_table(summary_rows({"farmer_joshi": section}))
+    assert expected in printed and "Farmer-Joshi trader-step, compiled (CPU)" in expected
+    assert main(["bench", "--only", "farmer-joshi", "--quick", "--repeats", "2",
+                 "--markdown"]) == 0
+    assert calls[-1] == (True, 2, True)
+    assert markdown_table(summary_rows({"farmer_joshi": section})) in capsys.readouterr().out
+    assert "farmer-joshi" in bench.ONLY
