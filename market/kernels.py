@@ -399,9 +399,9 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
     # are booked at each step, the other three (the last order, the activations and the step,
     # which nothing in the kernel reads) once, at the return (settle_block). 3.8 instead of
     # 4.7 ns per trader-step on the Farmer-Joshi Table 1 market (in-process, medians of 9,
-    # 2026-12-18, machine not idle). `pending`: the block's fill of the last step is not
-    # booked yet (it is before a capital sweep, which reads holdings and cash, and at the
-    # return).
+    # 2026-12-18, machine not idle). `pending`: the block's holdings and cash do not hold the
+    # last step's fill yet; it is booked in the next order loop, or before a capital sweep
+    # (which reads them), or at the return, whichever comes first.
     pending = False
     for s in range(steps):
         if record.on and rec_used + n_members > record.indices.size:
