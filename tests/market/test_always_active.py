@@ -52,8 +52,7 @@ def block_market(seed=11, value_capital=0.02, **options):
 
 def _block_is_direct(model):
     """The compiled engine sees rows 0 .. BLOCK - 1 as its always-active block."""
-    _, _, first, *_ = model._sampling_plan()
-    sampler = model._sampling_plan()[0]
+    sampler, _, first, *_ = model._sampling_plan()
     assert sampler.bin_rate[0] == -1.0 and first[0] == 0
     assert sampler.bin_ptr[1] - sampler.bin_ptr[0] == BLOCK
 
