@@ -20,7 +20,8 @@ from agents import (
 )
 
 from .capital import ConstantCapital, Reinvest
-from .model import DEFAULT_DIVERGENCE_THRESHOLD, ENGINES, FarmerModel, MarketDivergence
+from .model import (DEFAULT_DIVERGENCE_THRESHOLD, ENGINES, FarmerModel, MarketDivergence,
+                    ModelStateLost)
 from .population import MAX_LAG, Population, as_generator, build_population
 from .sampler import ActivationSampler
 
@@ -41,6 +42,7 @@ _LAZY = {
 __all__ = sorted([
     "ActivationSampler", "ConstantCapital", "Contrarian", "DEFAULT_DIVERGENCE_THRESHOLD",
     "ENGINES", "FarmerModel", "LinearTrader", "MAX_LAG", "MarketDivergence", "MarketMaker",
+    "ModelStateLost",
     "Population", "Reinvest", "Trader", "TrendFollower", "ValueInvestor", "as_generator",
     "build_population", *_LAZY,
 ])

@@ -91,7 +91,8 @@ from .rules import unsupported as rules_unsupported
 from .sampler import ActivationSampler
 
 __all__ = [
-    "FarmerModel", "MarketDivergence", "DEFAULT_DIVERGENCE_THRESHOLD", "ENGINES", "progress_bar",
+    "FarmerModel", "MarketDivergence", "ModelStateLost", "DEFAULT_DIVERGENCE_THRESHOLD",
+    "ENGINES", "progress_bar",
 ]
 
 #: The engines :meth:`FarmerModel.run` accepts.
@@ -159,6 +160,19 @@ class MarketDivergence(RuntimeError):
             f"{threshold:g} in absolute value; the parameters are probably past the critical "
             f"point (largest Lyapunov exponent > 0)"
         )
+
+
+class ModelStateLost(RuntimeError):
+    """A compiled rule raised inside the compiled engine, and the model's state is lost.
+
+    The compiled engine keeps a call's market state in the kernel and writes it back when the
+    call returns; an exception raised by a compiled rule (a division by zero, a ``raise`` in
+    the rule) leaves the call without writing it, while the trader book and the generator
+    already hold some of that call's steps. The model then refuses every further step and
+    checkpoint with this error, whose ``__cause__`` is the rule's exception. Rebuild the model
+    or restore a checkpoint; the ``"python"`` engine runs the same rule in Python, where a
+    debugger can step through it.
+    """
 
 
 def _check_steps(steps) -> int:
@@ -318,6 +332,7 @@ class FarmerModel(mesa.Model):
         self.active_value = self.active_trend = self.active_other = 0
         self._counts = np.zeros(3, dtype=np.int64)
         self.diverged: MarketDivergence | None = None
+        self._state_lost: str | None = None  # why, once a compiled rule raised
         self.datacollector = SeriesCollector()
         self.datacollector.model = self
         if agent_reporters is not None:
@@ -560,11 +575,16 @@ class FarmerModel(mesa.Model):
                          index=pd.RangeIndex(1, self.steps + 1, name="step"))
 
     def _check_alive(self):
+        self._check_state()
         if self.diverged is not None:
             raise MarketDivergence(
                 self.diverged.step, self.diverged.quantity, self.diverged.value,
                 self.diverged.threshold,
             )
+
+    def _check_state(self):
+        if self._state_lost is not None:
+            raise ModelStateLost(self._state_lost)
 
     def _step(self, batch=None) -> None:
         rng = self.rng
@@ -796,10 +816,19 @@ class FarmerModel(mesa.Model):
                 record = (no_record if rec is None
                           else kernels.ActiveRecord(True, rec.ptr, rec.indices))
                 t0 = time.perf_counter()
-                status = run_market(
-                    self.rng, plan, kernels.book_arrays(book), params, state, counters, todo,
-                    series, record, (active, orders), ledger.arrays(book),
-                )
+                try:
+                    status = run_market(
+                        self.rng, plan, kernels.book_arrays(book), params, state, counters,
+                        todo, series, record, (active, orders), ledger.arrays(book),
+                    )
+                except Exception as exc:  # a compiled rule raised (see ModelStateLost)
+                    self._state_lost = (
+                        f"the model's state is lost: a compiled rule raised "
+                        f"{type(exc).__name__} ({exc}) in the compiled engine during steps "
+                        f"{self.steps + 1} to {self.steps + todo}, after the trader book and "
+                        f"the generator had taken some of them; rebuild the model or restore a "
+                        f"checkpoint (engine='python' runs the rule in Python, to debug it)")
+                    raise ModelStateLost(self._state_lost) from exc
                 elapsed = time.perf_counter() - t0
                 before = self.steps
                 self._commit(state, counters)
@@ -858,7 +887,11 @@ class FarmerModel(mesa.Model):
         ------
         ValueError
             For a market that a checkpoint cannot rebuild (:meth:`checkpoint_refusal`).
+        ModelStateLost
+            After a compiled rule raised in the compiled engine: there is no consistent state
+            to save.
         """
+        self._check_state()
         reason = self.checkpoint_refusal()
         if reason is not None:
             raise ValueError(f"model: {reason}")

@@ -3,7 +3,7 @@
 Module level, so that a resumed run (in this process or another) can import them by name.
 """
 
-from agents import Contrarian, LinearTrader, Trader, TrendFollower, ValueInvestor
+from agents import Contrarian, DeclaredTrader, LinearTrader, Trader, TrendFollower, ValueInvestor
 from market import FarmerModel
 from market.capital import Reinvest
 
@@ -77,3 +77,16 @@ def advance(run_or_model, model, start: int, end: int) -> None:
             step = stop
         if stop in SCHEDULE and stop < end:
             joins(model, stop)
+
+
+class Fragile(DeclaredTrader):
+    """A declared order strategy that divides by zero at one step (compiled: ZeroDivisionError),
+    for the engine's refusal to go on from a state it lost."""
+
+    kind = "fragile"
+    parameters = ("at",)
+    output = "order"
+
+    @staticmethod
+    def rule(market, position, capital, at):
+        return capital / (market.step - at)
