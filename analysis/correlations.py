@@ -797,12 +797,78 @@ def _compensated_cumsum(y, out):
         out[i + 1] = total + comp
 
 
+#: Terms of each partial sum of :func:`_window_variances`: the windows t of one block are summed
+#: on their own, then the blocks' sums are added in order.
+_BLOCK = 2048
+
+#: Independent stretches of the series summed side by side, one SIMD lane each (16 doubles
+#: of a row are two cache lines; measured faster than 8 or 32 lanes on an AMD EPYC with AVX2).
+_LANES = 16
+
+
 @numba.njit(cache=True)
-def _window_variances(prefix, taus, out):
+def _lane_layout(prefix, span, rows, out):
+    # out[u, i] = prefix[i * span + u]: lane i is the stretch starting at i * span, so that a
+    # row holds the same window position of every lane, next to each other in memory.
+    for u in range(rows):
+        for i in range(_LANES):
+            out[u, i] = prefix[i * span + u]
+
+
+@numba.njit(cache=True)
+def _lane_block_sums(lanes, taus, per, b1, b2):
+    # Blocks 0 .. _LANES * per - 1 of _window_variances, summed as it sums them (one scalar
+    # accumulator from 0.0, t in increasing order), with lane i holding blocks i * per ..
+    # i * per + per - 1: the _LANES accumulators are independent, so the inner loop runs on
+    # SIMD registers with no change in the order of any sum.
+    k = taus.size
+    a = np.empty(_LANES)
+    q = np.empty(_LANES)
+    for blk in range(per):
+        u0 = blk * _BLOCK
+        for j in range(k):
+            d = taus[j]
+            a[:] = 0.0
+            q[:] = 0.0
+            for u in range(u0, u0 + _BLOCK, 4):
+                r0 = lanes[u]
+                r1 = lanes[u + 1]
+                r2 = lanes[u + 2]
+                r3 = lanes[u + 3]
+                h0 = lanes[u + d]
+                h1 = lanes[u + d + 1]
+                h2 = lanes[u + d + 2]
+                h3 = lanes[u + d + 3]
+                for i in range(_LANES):
+                    w0 = h0[i] - r0[i]
+                    w1 = h1[i] - r1[i]
+                    w2 = h2[i] - r2[i]
+                    w3 = h3[i] - r3[i]
+                    a[i] = (((a[i] + w0) + w1) + w2) + w3
+                    q[i] = (((q[i] + w0 * w0) + w1 * w1) + w2 * w2) + w3 * w3
+            for i in range(_LANES):
+                b1[i * per + blk, j] = a[i]
+                b2[i * per + blk, j] = q[i]
+
+
+def _lane_blocks(n1: int, tau_max: int) -> int:
+    """Blocks per lane of :func:`_window_variances` (0: the scalar loop does all).
+
+    The lanes need ``_LANES * tau_max`` more memory than the series (each stretch reads
+    ``tau_max`` past its end); they are used when a stretch is at least that long.
+    """
+    per = (n1 - tau_max) // _BLOCK // _LANES
+    return per if per * _BLOCK >= tau_max else 0
+
+
+@numba.njit(cache=True)
+def _window_variances(prefix, taus, out, per, lanes):
     # Variance over all windows t = 0..n-tau of the window sums prefix[t+tau] - prefix[t],
-    # divided by tau^2, for sorted taus. One pass over t serves every tau, so the series is
-    # streamed from memory once (the look-ahead prefix[t + tau] stays in cache); partial sums
-    # per block of t keep the accumulation error small on 10^7 terms.
+    # divided by tau^2, for sorted taus. The sums over t go in blocks of _BLOCK windows: each
+    # block's sum starts from 0.0 and the blocks' sums are added in order (partial sums keep
+    # the accumulation error small on 10^7 terms). The first _LANES * per blocks are summed by
+    # _lane_block_sums from ``lanes`` (its _lane_layout; any 2-D array when per = 0), the rest
+    # here, one pass over t for every tau (the look-ahead prefix[t + tau] stays in cache).
     n1 = prefix.size
     k = taus.size
     common = n1 - taus[k - 1]
@@ -810,9 +876,17 @@ def _window_variances(prefix, taus, out):
     s2 = np.zeros(k)
     b1 = np.zeros(k)
     b2 = np.zeros(k)
-    start = 0
+    if per > 0:
+        c1 = np.empty((_LANES * per, k))
+        c2 = np.empty((_LANES * per, k))
+        _lane_block_sums(lanes, taus, per, c1, c2)
+        for blk in range(_LANES * per):
+            for j in range(k):
+                s1[j] += c1[blk, j]
+                s2[j] += c2[blk, j]
+    start = _LANES * per * _BLOCK
     while start < common:
-        stop = min(start + 2048, common)
+        stop = min(start + _BLOCK, common)
         b1[:] = 0.0
         b2[:] = 0.0
         for t in range(start, stop):
@@ -835,20 +909,60 @@ def _window_variances(prefix, taus, out):
         out[j] = (s2[j] / m - mw * mw) / (tau * tau)
 
 
-def _delta_values(y: np.ndarray, taus: np.ndarray, overwrite: bool = False) -> np.ndarray:
+@numba.njit(cache=True)
+def _join_blocks(circular, starts, block, out):
+    # out = the blocks circular[s : s + block], s in starts, one after another, cut at out.size.
+    n = out.size
+    pos = 0
+    for s in starts:
+        stop = min(block, n - pos)
+        out[pos: pos + stop] = circular[s: s + stop]
+        pos += stop
+        if pos == n:
+            break
+
+
+class _DeltaWork:
+    """Scratch arrays of :func:`_delta_values`, kept between the calls of one bootstrap."""
+
+    def __init__(self):
+        self.prefix = np.empty(0)
+        self.lanes = np.empty((0, _LANES))
+
+    def get(self, name: str, shape) -> np.ndarray:
+        arr = getattr(self, name)
+        if arr.shape != shape:
+            arr = np.empty(shape)
+            setattr(self, name, arr)
+        return arr
+
+
+def _delta_values(y: np.ndarray, taus: np.ndarray, overwrite: bool = False, *,
+                  lanes: bool = True, work: _DeltaWork | None = None) -> np.ndarray:
     """delta(tau) of the series ``y`` (already ``|r|^q``) at the validated ``taus``.
 
-    With ``overwrite`` the demeaning is done in place (``y`` is a scratch array).
+    With ``overwrite`` the demeaning is done in place (``y`` is a scratch array). ``lanes``
+    False sums every window in the scalar loop (the same numbers to the bit, slower);
+    ``work`` keeps the scratch arrays for the next call.
     """
+    work = _DeltaWork() if work is None else work
     if overwrite:
         z = y
         z -= y.mean()
     else:
         z = y - y.mean()
-    prefix = np.empty(z.size + 1)
+    n1 = z.size + 1
+    prefix = work.get("prefix", (n1,))
     _compensated_cumsum(z, prefix)
+    tau_max = int(taus[-1])
+    per = _lane_blocks(n1, tau_max) if lanes else 0
+    layout = work.lanes
+    if per > 0:
+        span = per * _BLOCK
+        layout = work.get("lanes", (span + tau_max, _LANES))
+        _lane_layout(prefix, span, span + tau_max, layout)
     out = np.empty(taus.size)
-    _window_variances(prefix, taus, out)
+    _window_variances(prefix, taus, out, per, layout)
     return out
 
 
@@ -948,14 +1062,15 @@ class DeltaQResult(Result):
                                  f"got {block}")
         y, _ = _scaled_power(self.data, self.q)  # beta is scale-free
         circular = np.concatenate((y, y[: block - 1]))
-        blocks = np.lib.stride_tricks.sliding_window_view(circular, block)
         n_blocks = -(-n // block)
         logt = np.log(taus.astype(np.float64))
         betas = np.empty(bootstrap)
+        sample = np.empty(n)
+        work = _DeltaWork()
         for b in range(bootstrap):
             starts = gen.integers(0, n, size=n_blocks)
-            sample = blocks[starts].ravel()[:n]
-            values = _delta_values(sample, taus, overwrite=True)
+            _join_blocks(circular, starts, block, sample)
+            values = _delta_values(sample, taus, overwrite=True, work=work)
             if np.any(values <= 0):
                 betas[b] = math.nan
                 continue

@@ -21,6 +21,7 @@ from scipy.special import gammaln  # noqa: E402
 # statsmodels is in the test extra: a missing install must fail, not skip the whole file.
 from statsmodels.tsa import stattools  # noqa: E402
 
+import analysis.correlations as corr  # noqa: E402
 from analysis.correlations import (  # noqa: E402
     AcfResult,
     DeltaQResult,
@@ -308,6 +309,92 @@ def test_delta_q_bootstrap_warns_when_blocks_are_capped():
     with pytest.warns(RuntimeWarning, match="block length capped"):
         fit = res.fit(bootstrap=5, rng=24)
     assert fit.block_length == 2000 // 20
+
+
+def _delta_reference(y, taus):
+    """delta of |r|^q = ``y`` as the scalar loop sums it, restated in Python: windows in
+    blocks of 2048 t, each block summed from 0.0 in increasing t, the blocks added in order,
+    the windows past the last common t added one by one."""
+    z = y - y.mean()
+    prefix = np.empty(z.size + 1)
+    corr._compensated_cumsum(z, prefix)
+    n1 = prefix.size
+    common = n1 - int(taus[-1])
+    out = []
+    for tau in (int(t) for t in taus):
+        w = prefix[tau:] - prefix[: n1 - tau]
+        s1 = s2 = 0.0
+        for start in range(0, common, 2048):
+            b1 = b2 = 0.0
+            for v in w[start: min(start + 2048, common)].tolist():
+                b1 += v
+                b2 += v * v
+            s1 += b1
+            s2 += b2
+        for v in w[common:].tolist():
+            s1 += v
+            s2 += v * v
+        m = n1 - tau
+        out.append((s2 / m - (s1 / m) ** 2) / (tau * tau))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("n, taus", [
+    (40_000, [1, 3, 50]),             # one block a lane, the rest in the scalar loop
+    (16 * 2048 + 2048, [2048]),       # a stretch exactly tau_max long: the lanes' edge
+    (90_001, [1, 2, 5, 7, 11, 13, 17, 19, 23, 400]),
+])
+def test_delta_q_lanes_sum_as_the_scalar_loop_to_the_bit(n, taus):
+    # The SIMD lanes change where each block is summed, not the order of any sum.
+    taus = np.array(taus, dtype=np.int64)
+    y = np.abs(np.random.default_rng(n).standard_t(3, n))
+    assert corr._lane_blocks(n + 1, int(taus[-1])) > 0  # the lanes do run here
+    lanes = corr._delta_values(y, taus)
+    scalar = corr._delta_values(y, taus, lanes=False)
+    np.testing.assert_array_equal(lanes.view(np.int64), scalar.view(np.int64))
+    if n <= 40_000:
+        np.testing.assert_array_equal(lanes.view(np.int64), _delta_reference(y, taus).view(np.int64))
+    # Without the demeaning the windows' mean is large and the last bits of the plain sums
+    # show in the variance too (after demeaning only the sums of squares do).
+    prefix = np.concatenate(([0.0], np.cumsum(y)))
+    per = corr._lane_blocks(prefix.size, int(taus[-1]))
+    span = per * corr._BLOCK
+    layout = np.empty((span + int(taus[-1]), corr._LANES))
+    corr._lane_layout(prefix, span, layout.shape[0], layout)
+    a, b = np.empty(taus.size), np.empty(taus.size)
+    corr._window_variances(prefix, taus, a, per, layout)
+    corr._window_variances(prefix, taus, b, 0, layout)
+    np.testing.assert_array_equal(a.view(np.int64), b.view(np.int64))
+
+
+def test_delta_q_lanes_left_out_for_short_series_and_long_windows():
+    assert corr._lane_blocks(16 * 2048, 1) == 0           # no whole block for every lane
+    assert corr._lane_blocks(16 * 2048 + 2049, 2049) == 0  # a stretch shorter than tau_max
+    y = np.abs(np.random.default_rng(3).standard_normal(5_000))
+    taus = np.array([1, 4, 999], dtype=np.int64)
+    np.testing.assert_array_equal(corr._delta_values(y, taus).view(np.int64),
+                                  _delta_reference(y, taus).view(np.int64))
+
+
+def test_delta_q_bootstrap_equals_resampling_by_fancy_indexing():
+    # The replicates are joined in place into one reused buffer; the old form built each one
+    # as blocks[starts].ravel()[:n] of the sliding windows of the circular series.
+    n, block, reps = 70_001, 3_001, 4
+    r = np.random.default_rng(8).standard_t(4, n)
+    res = cumulative_variance(r, taus=[1, 10, 100, 1000])
+    fit = res.fit(bootstrap=reps, rng=9, block_length=block)
+    gen = np.random.default_rng(9)
+    y, _ = corr._scaled_power(r, 1.0)
+    blocks = np.lib.stride_tricks.sliding_window_view(np.concatenate((y, y[: block - 1])), block)
+    logt = np.log(res.tau.astype(np.float64))
+    betas = []
+    for _ in range(reps):
+        sample = blocks[gen.integers(0, n, size=-(-n // block))].ravel()[:n].copy()
+        values = corr._delta_values(sample, res.tau, overwrite=True, lanes=False)
+        betas.append(-corr.ols_line(logt, np.log(values))[0])
+    np.testing.assert_array_equal(fit.bootstrap_betas, betas)
+    again = res.fit(bootstrap=reps, rng=9, block_length=block)
+    np.testing.assert_array_equal(fit.bootstrap_betas, again.bootstrap_betas)
 
 
 def test_delta_q_default_taus_plot_summary():
