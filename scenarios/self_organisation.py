@@ -167,6 +167,9 @@ def one_run(params: dict, capital: float, rate: float, every: int, cap, steps: i
             "ruined": model.capital_ledger.ruined, "tail_index": tail, "vol_acf1": vol,
         })
 
+    # One allocation for the whole run: run() by pieces would grow the series by doubling,
+    # copying them each time.
+    model.datacollector.reserve(steps)
     measure(0, np.zeros(0))
     for lo, hi in zip(marks[:-1], marks[1:]):
         try:
