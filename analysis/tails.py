@@ -72,6 +72,7 @@ import math
 import numbers
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .common import as_generator, real_array
@@ -538,8 +539,32 @@ def _resample_top(rng: np.random.Generator, top: _TopOrder, m: int, K: int) -> n
         start = end
         block *= 2
     ranks = pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
-    ranks.sort()
-    return ranks[:need]
+    return _radix_sorted(ranks)[:need]
+
+
+@numba.njit(cache=True)
+def _radix_sorted(x):
+    # Non-negative integers in increasing order, by 11-bit digits from the lowest (a sorted
+    # integer array is unique: the same as np.sort's, about twice as fast on 10^4-10^5 ranks).
+    a = x.copy()
+    if a.size == 0:
+        return a
+    b = np.empty_like(a)
+    top = a.max()
+    shift = 0
+    while (top >> shift) > 0:
+        count = np.zeros(2049, np.int64)
+        for v in a:
+            count[((v >> shift) & 2047) + 1] += 1
+        for i in range(2048):
+            count[i + 1] += count[i]
+        for v in a:
+            d = (v >> shift) & 2047
+            b[count[d]] = v
+            count[d] += 1
+        a, b = b, a
+        shift += 11
+    return a
 
 
 def _first_block(n: int, m: int, K: int) -> int:
@@ -556,21 +581,40 @@ def _search_limit(size: int) -> int:
 def _db_criterion(rng, top: _TopOrder, m: int, n_boot: int) -> np.ndarray:
     """``Q(k) = E*[(M*_{k,m} - 2 H*_{k,m}^2)^2]`` for ``k = 1..K`` over ``n_boot`` resamples."""
     K = _search_limit(m)
-    k = np.arange(1, K + 1)
     acc = np.zeros(K)
     top.ensure(_first_block(top.size, m, K) * 5 // 4)
     for _ in range(n_boot):
         ranks = _resample_top(rng, top, m, K)
         logs = top.ensure(int(ranks[-1]) + 1)
-        u = logs[ranks] - logs[ranks[-1]]
-        s1 = np.cumsum(u[:K]) / k
-        s2 = np.cumsum(u[:K] * u[:K]) / k
-        nxt = u[1:]
+        _db_add(logs, ranks, K, acc)
+    return acc / n_boot
+
+
+@numba.njit(cache=True)
+def _db_add(logs, ranks, K, acc):
+    # acc[k-1] += (M*_k - 2 H*_k^2)^2 of one resample, k = 1..K, with the resample's log
+    # order statistics logs[ranks] taken relative to the (K+1)-th. Each term is the numpy
+    # form's, operation for operation: running sums from the first term (as np.cumsum), then
+    # H = s1 - u[k], M = s2 - (2 u[k]) s1 + u[k]^2 and (M - (2 H) H)^2, no fused multiply-add.
+    base = logs[ranks[K]]
+    c1 = 0.0
+    c2 = 0.0
+    for i in range(K):
+        v = logs[ranks[i]] - base
+        if i == 0:
+            c1 = v
+            c2 = v * v
+        else:
+            c1 += v
+            c2 += v * v
+        kf = float(i + 1)
+        s1 = c1 / kf
+        s2 = c2 / kf
+        nxt = logs[ranks[i + 1]] - base
         gamma = s1 - nxt
         second = s2 - 2.0 * nxt * s1 + nxt * nxt
         q = second - 2.0 * gamma * gamma
-        acc += q * q
-    return acc / n_boot
+        acc[i] += q * q
 
 
 @dataclass(frozen=True)

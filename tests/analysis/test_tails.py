@@ -405,3 +405,41 @@ def test_hill_plateau_is_flat_on_a_pareto_tail_and_moves_on_a_lognormal():
     assert moving.spread > 0.4
     with pytest.raises(ValueError, match="plateau range"):
         hill_plateau(pareto[:100_000])
+
+
+@pytest.mark.parametrize("x", [
+    np.zeros(0, np.int64), np.array([5]), np.zeros(7, np.int64), np.arange(3000)[::-1].copy(),
+    np.random.default_rng(1).integers(0, 2047, 500),           # one digit
+    np.random.default_rng(2).integers(0, 265_935, 58_444),     # two digits, many ties
+    np.random.default_rng(3).integers(0, 2**40, 10_000),       # four digits
+])
+def test_radix_sorted_is_np_sort(x):
+    got = tails._radix_sorted(x)
+    np.testing.assert_array_equal(got, np.sort(x))
+    assert got.dtype == x.dtype
+
+
+def _db_add_numpy(logs, ranks, K):
+    """The double bootstrap's per-resample term in the numpy form _db_add restates."""
+    k = np.arange(1, K + 1)
+    u = logs[ranks] - logs[ranks[-1]]
+    s1 = np.cumsum(u[:K]) / k
+    s2 = np.cumsum(u[:K] * u[:K]) / k
+    nxt = u[1:]
+    gamma = s1 - nxt
+    second = s2 - 2.0 * nxt * s1 + nxt * nxt
+    q = second - 2.0 * gamma * gamma
+    return q * q
+
+
+@pytest.mark.parametrize("K", [1, 2, 30, 4000])
+def test_db_add_equals_the_numpy_form_to_the_bit(K):
+    rng = np.random.default_rng(K)
+    logs = np.log(np.sort(rng.pareto(2.5, 20_000) + 1.0)[::-1])
+    acc = np.zeros(K)
+    want = np.zeros(K)
+    for _ in range(5):  # accumulated over resamples, as _db_criterion does
+        ranks = np.sort(rng.integers(0, 3 * K + 10, size=K + 1))
+        tails._db_add(logs, ranks, K, acc)
+        want += _db_add_numpy(logs, ranks, K)
+    np.testing.assert_array_equal(acc.view(np.int64), want.view(np.int64))
