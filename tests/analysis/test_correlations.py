@@ -340,8 +340,8 @@ def _delta_reference(y, taus):
 
 
 @pytest.mark.parametrize("n, taus", [
-    (40_000, [1, 3, 50]),             # one block a lane, the rest in the scalar loop
-    (16 * 2048 + 2048, [2048]),       # a stretch exactly tau_max long: the lanes' edge
+    (40_000, [1, 3, 50]),             # two blocks a lane, the rest in the scalar loop
+    (corr._LANES * 2048 + 2048, [2048]),  # a stretch exactly tau_max long: the lanes' edge
     (90_001, [1, 2, 5, 7, 11, 13, 17, 19, 23, 400]),
 ])
 def test_delta_q_lanes_sum_as_the_scalar_loop_to_the_bit(n, taus):
@@ -368,8 +368,9 @@ def test_delta_q_lanes_sum_as_the_scalar_loop_to_the_bit(n, taus):
 
 
 def test_delta_q_lanes_left_out_for_short_series_and_long_windows():
-    assert corr._lane_blocks(16 * 2048, 1) == 0           # no whole block for every lane
-    assert corr._lane_blocks(16 * 2048 + 2049, 2049) == 0  # a stretch shorter than tau_max
+    lanes = corr._LANES
+    assert corr._lane_blocks(lanes * 2048, 1) == 0            # no whole block for every lane
+    assert corr._lane_blocks(lanes * 2048 + 2049, 2049) == 0  # a stretch shorter than tau_max
     y = np.abs(np.random.default_rng(3).standard_normal(5_000))
     taus = np.array([1, 4, 999], dtype=np.int64)
     np.testing.assert_array_equal(corr._delta_values(y, taus).view(np.int64),
