@@ -148,19 +148,32 @@ def _tail_values(x, tail):
     """Return (positive values of the chosen tail, unsorted; full sample size)."""
     tail = _check_tail(tail)
     arr = _as_sample(x)
-    if tail == "abs":
-        y = np.abs(arr)
-    elif tail == "upper":
-        y = arr
-    else:
-        y = -arr
-    y = y[y > 0]
+    y = _positive_part(arr, ("abs", "upper", "lower").index(tail))
     if y.size < 2:
         raise ValueError(
             f"x: the {tail!r} tail needs at least 2 positive values for a Hill estimate, "
             f"got {y.size}"
         )
     return y, arr.size
+
+
+@numba.njit(cache=True)
+def _positive_part(arr, mode):
+    # The positive values, in order, of |arr| (mode 0), arr (1) or -arr (2): what
+    # y[y > 0] gives for y = np.abs(arr), arr, -arr, in two passes and one allocation. Each
+    # value is stored and the position advanced only past a positive one (no branch on the
+    # sign, which is random for returns).
+    count = 0
+    for v in arr:
+        w = abs(v) if mode == 0 else (v if mode == 1 else -v)
+        count += w > 0
+    out = np.empty(count + 1)
+    j = 0
+    for v in arr:
+        w = abs(v) if mode == 0 else (v if mode == 1 else -v)
+        out[j] = w
+        j += w > 0
+    return out[:count]
 
 
 def _top_descending(y: np.ndarray, m: int) -> np.ndarray:

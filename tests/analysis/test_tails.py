@@ -443,3 +443,16 @@ def test_db_add_equals_the_numpy_form_to_the_bit(K):
         tails._db_add(logs, ranks, K, acc)
         want += _db_add_numpy(logs, ranks, K)
     np.testing.assert_array_equal(acc.view(np.int64), want.view(np.int64))
+
+
+@pytest.mark.parametrize("x", [
+    np.random.default_rng(4).standard_t(3, 10_001),
+    np.array([-0.0, 0.0, -1.0, 2.0, -3.0, 0.0]),
+    np.array([-1.0, -2.0, 5e-324]),          # the only positive value last, subnormal
+    np.array([1.0, -2.0, -7.0]),              # a non-positive value last
+    np.array([-1.0, -2.0]), np.array([3.0, 4.0]),
+])
+def test_positive_part_is_the_masked_numpy_form(x):
+    for mode, y in enumerate((np.abs(x), x, -x)):
+        got = tails._positive_part(x, mode)
+        np.testing.assert_array_equal(got.view(np.int64), y[y > 0].view(np.int64))
