@@ -780,14 +780,15 @@ def generalized_correlation(x, q=1.0, taus=None, *, method: str = "auto"
 
 
 @numba.njit(cache=True)
-def _compensated_cumsum(y, out):
-    # Neumaier summation: on 10^7 points the running sum's own rounding would otherwise leak
-    # into the short-window differences S[t + tau] - S[t].
+def _compensated_cumsum(y, out, shift=0.0):
+    # Neumaier summation of y - shift: on 10^7 points the running sum's own rounding would
+    # otherwise leak into the short-window differences S[t + tau] - S[t]. The shift is
+    # subtracted term by term, as y - shift would (y[i] - 0.0 is y[i]).
     total = 0.0
     comp = 0.0
     out[0] = 0.0
     for i in range(y.size):
-        v = y[i]
+        v = y[i] - shift
         t = total + v
         if abs(total) >= abs(v):
             comp += (total - t) + v
@@ -944,19 +945,19 @@ def _delta_values(y: np.ndarray, taus: np.ndarray, overwrite: bool = False, *,
                   lanes: bool = True, work: _DeltaWork | None = None) -> np.ndarray:
     """delta(tau) of the series ``y`` (already ``|r|^q``) at the validated ``taus``.
 
-    With ``overwrite`` the demeaning is done in place (``y`` is a scratch array). ``lanes``
+    With ``overwrite`` the demeaning is done in place (the caller reads ``y`` minus its mean
+    afterwards); without, ``y`` is left alone. ``lanes``
     False sums every window in the scalar loop (the same numbers to the bit, slower);
     ``work`` keeps the scratch arrays for the next call.
     """
     work = _DeltaWork() if work is None else work
-    if overwrite:
-        z = y
-        z -= y.mean()
-    else:
-        z = y - y.mean()
-    n1 = z.size + 1
+    n1 = y.size + 1
     prefix = work.get("prefix", (n1,))
-    _compensated_cumsum(z, prefix)
+    if overwrite:
+        y -= y.mean()
+        _compensated_cumsum(y, prefix)
+    else:  # demeaned term by term inside the sum: no copy of y
+        _compensated_cumsum(y, prefix, float(y.mean()))
     tau_max = int(taus[-1])
     per = _lane_blocks(n1, tau_max) if lanes else 0
     layout = work.lanes
@@ -1073,7 +1074,7 @@ class DeltaQResult(Result):
         for b in range(bootstrap):
             starts = gen.integers(0, n, size=n_blocks)
             _join_blocks(circular, starts, block, sample)
-            values = _delta_values(sample, taus, overwrite=True, work=work)
+            values = _delta_values(sample, taus, work=work)
             if np.any(values <= 0):
                 betas[b] = math.nan
                 continue

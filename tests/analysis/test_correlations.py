@@ -377,6 +377,19 @@ def test_delta_q_lanes_left_out_for_short_series_and_long_windows():
                                   _delta_reference(y, taus).view(np.int64))
 
 
+@pytest.mark.parametrize("n", [7, 5_000, 70_001])
+def test_delta_q_demeaned_inside_the_sum_equals_demeaned_in_place(n):
+    # Without overwrite the mean is subtracted term by term in the compensated sum: the same
+    # differences y[i] - mean as y -= mean makes, and y is left alone.
+    y = np.abs(np.random.default_rng(n).standard_t(3, n)) + 1e3  # a large mean to subtract
+    taus = np.array([1, 2, max(3, n // 20)], dtype=np.int64)
+    keep = y.copy()
+    inside = corr._delta_values(y, taus)
+    np.testing.assert_array_equal(y, keep)
+    in_place = corr._delta_values(y.copy(), taus, overwrite=True)
+    np.testing.assert_array_equal(inside.view(np.int64), in_place.view(np.int64))
+
+
 def test_delta_q_bootstrap_equals_resampling_by_fancy_indexing():
     # The replicates are joined in place into one reused buffer; the old form built each one
     # as blocks[starts].ravel()[:n] of the sliding windows of the circular series.
