@@ -946,9 +946,9 @@ def _delta_values(y: np.ndarray, taus: np.ndarray, overwrite: bool = False, *,
     """delta(tau) of the series ``y`` (already ``|r|^q``) at the validated ``taus``.
 
     With ``overwrite`` the demeaning is done in place (the caller reads ``y`` minus its mean
-    afterwards); without, ``y`` is left alone. ``lanes``
-    False sums every window in the scalar loop (the same numbers to the bit, slower);
-    ``work`` keeps the scratch arrays for the next call.
+    afterwards); without, ``y`` is left alone. ``lanes=False`` sums every window in the
+    scalar loop (the same numbers to the bit, slower); ``work`` keeps the scratch arrays for
+    the next call.
     """
     work = _DeltaWork() if work is None else work
     n1 = y.size + 1
