@@ -920,7 +920,8 @@ def _join_blocks(circular, starts, block, out):
     pos = 0
     for s in starts:
         stop = min(block, n - pos)
-        out[pos: pos + stop] = circular[s: s + stop]
+        for i in range(stop):  # an explicit loop: a slice assignment costs seconds to compile
+            out[pos + i] = circular[s + i]
         pos += stop
         if pos == n:
             break
@@ -955,7 +956,7 @@ def _delta_values(y: np.ndarray, taus: np.ndarray, overwrite: bool = False, *,
     prefix = work.get("prefix", (n1,))
     if overwrite:
         y -= y.mean()
-        _compensated_cumsum(y, prefix)
+        _compensated_cumsum(y, prefix, 0.0)
     else:  # demeaned term by term inside the sum: no copy of y
         _compensated_cumsum(y, prefix, float(y.mean()))
     tau_max = int(taus[-1])

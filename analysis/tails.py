@@ -559,14 +559,16 @@ def _resample_top(rng: np.random.Generator, top: _TopOrder, m: int, K: int) -> n
 def _radix_sorted(x):
     # Non-negative integers in increasing order, by 11-bit digits from the lowest (a sorted
     # integer array is unique: the same as np.sort's, about twice as fast on 10^4-10^5 ranks).
+    n = x.size
     a = x.copy()
-    if a.size == 0:
-        return a
-    b = np.empty_like(a)
-    top = a.max()
+    b = np.empty(n, x.dtype)
+    top = 0
+    for v in a:
+        top = max(top, v)
+    count = np.empty(2049, np.int64)
     shift = 0
     while (top >> shift) > 0:
-        count = np.zeros(2049, np.int64)
+        count[:] = 0
         for v in a:
             count[((v >> shift) & 2047) + 1] += 1
         for i in range(2048):
