@@ -353,7 +353,8 @@ def test_delta_q_lanes_sum_as_the_scalar_loop_to_the_bit(n, taus):
     scalar = corr._delta_values(y, taus, lanes=False)
     np.testing.assert_array_equal(lanes.view(np.int64), scalar.view(np.int64))
     if n <= 40_000:
-        np.testing.assert_array_equal(lanes.view(np.int64), _delta_reference(y, taus).view(np.int64))
+        reference = _delta_reference(y, taus)
+        np.testing.assert_array_equal(lanes.view(np.int64), reference.view(np.int64))
     # Without the demeaning the windows' mean is large and the last bits of the plain sums
     # show in the variance too (after demeaning only the sums of squares do).
     prefix = np.concatenate(([0.0], np.cumsum(y)))
