@@ -16,6 +16,23 @@ def replay_generator(seed: int) -> np.random.Generator:
     return rng
 
 
+def stingy_active_sets(monkeypatch) -> list:
+    """Make the active-set recorder reserve no room for the expected actives, only the slack
+    the kernel asks for, so that a compiled run stops for room (``NEED_SPACE``) again and
+    again; returns the list of the recorder's sizes at each reservation."""
+    from market.collector import ActiveSets
+
+    original = ActiveSets.reserve
+    calls = []
+
+    def stingy(self, steps, per_step, slack=0):
+        calls.append(self.indices.size)
+        return original(self, steps, 0.0, slack)
+
+    monkeypatch.setattr(ActiveSets, "reserve", stingy)
+    return calls
+
+
 def active_set_list(model) -> list[np.ndarray]:
     """Every recorded step's active set, through the public ``sets[n]`` accessor."""
     sets = model.active_sets()

@@ -24,7 +24,7 @@ from agents import (
 from agents.book import ACTIVATIONS, HOLDINGS, LAST_ACTIVE_STEP, LAST_ORDER
 from market import FarmerModel, MarketDivergence
 
-from ._util import assert_same_run, kill_once_checkpointed
+from ._util import assert_same_run, kill_once_checkpointed, stingy_active_sets
 from .test_declared import EmaMomentum
 
 BLOCK = 72  # rows 0 .. BLOCK - 1 are always active
@@ -111,16 +111,7 @@ def test_block_settled_when_the_market_diverges():
 
 def test_block_settled_when_the_recorder_runs_out_of_room(monkeypatch):
     """The kernel stops for room (NEED_SPACE) several times within one run."""
-    from market.collector import ActiveSets
-
-    original = ActiveSets.reserve
-    calls = []
-
-    def stingy(self, steps, per_step, slack=0):
-        calls.append(self.indices.size)
-        return original(self, steps, 0.0, slack)
-
-    monkeypatch.setattr(ActiveSets, "reserve", stingy)
+    calls = stingy_active_sets(monkeypatch)
     ref, model = block_market(record_active=True), block_market(record_active=True)
     ref.run(1_500, engine="agents")
     model.run(1_500, engine="compiled")

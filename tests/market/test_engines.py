@@ -12,7 +12,7 @@ import pytest
 from agents import MarketMaker, Trader, ValueInvestor
 from market import FarmerModel, MarketDivergence
 
-from ._util import assert_same_run
+from ._util import assert_same_run, stingy_active_sets
 
 
 def _hetero(seed):
@@ -135,17 +135,7 @@ def test_parameter_changes_between_runs_reach_both_engines():
 
 def test_active_set_recording_grows_in_compiled_runs(monkeypatch):
     """When the recorder runs out of room the kernel stops, it grows, and the run goes on."""
-    from market.collector import ActiveSets
-
-    original = ActiveSets.reserve
-    calls = []
-
-    def stingy(self, steps, per_step, slack=0):
-        # Reserve no room for the expected actives: only the slack, as the kernel asks.
-        calls.append(self.indices.size)
-        return original(self, steps, 0.0, slack)
-
-    monkeypatch.setattr(ActiveSets, "reserve", stingy)
+    calls = stingy_active_sets(monkeypatch)
     a, b = pair(dict(value_investors=50, capital=0.01, activity=0.9), seed=1)
     a.run(3000, engine="agents")
     b.run(3000, engine="compiled")
