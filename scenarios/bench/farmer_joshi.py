@@ -15,7 +15,12 @@ Six implementations of the same market, each timed in its own fresh process (as
     the same model on the compiled engine (the rules compiled and inlined in the kernel);
 ``compiled_user``
     the same market with threshold traders declared *in this module*, as a user declares a
-    strategy (:class:`UserThresholdValue`, :class:`UserThresholdTrend`), compiled engine;
+    strategy (:class:`UserThresholdValue`, :class:`UserThresholdTrend`), their rules written
+    as if-chains of returns, compiled engine;
+``compiled_user_selects``
+    the same, the user's rules written as choices between computed values, as
+    ``docs/strategies.md`` advises (:class:`UserSelectsValue`, :class:`UserSelectsTrend`):
+    what the declaration costs apart from the style of the rule;
 ``floor``
     the same market stepped by :mod:`scenarios.bench.fj_floor`, a kernel that does only the
     irreducible work of a step on the trader book's arrays (equal to the compiled engine to
@@ -25,8 +30,9 @@ Reported per implementation: wall and CPU time per step and per active trader pe
 each the median over the repeats with its range (``<key>_min``, ``<key>_max``; the per-repeat
 values in ``<key>_all``); the ratios' ranges cover every pairing of the two rows' repeats.
 Targets (issue 18): the compiled engine at <= 4 ns per active trader per step, the user's
-strategy within 1.5x of the built-in ones, the agent engine at least 10x faster than the plain
-Mesa model. ``compiled_over_floor`` is the compiled engine's time over the floor kernel's. On a shared machine compare CPU times, and rows of one table only.
+strategy within 1.5x of the built-in ones (``user_over_builtin``, the if-chains, held to it;
+``user_selects_over_builtin`` is the same ratio for the rules in the advised style), the agent
+engine at least 10x faster than the plain Mesa model. ``compiled_over_floor`` is the compiled engine's time over the floor kernel's. On a shared machine compare CPU times, and rows of one table only.
 """
 
 from __future__ import annotations
@@ -46,7 +52,8 @@ TRADERS = 2400
 #: implementation -> steps per timed repeat (full, quick)
 PLAN = {"plain_mesa": (200, 20), "python": (200, 20), "agents": (5_000, 500),
         "compiled": (100_000, 10_000),
-        "compiled_user": (100_000, 10_000), "floor": (100_000, 10_000)}
+        "compiled_user": (100_000, 10_000), "compiled_user_selects": (100_000, 10_000),
+        "floor": (100_000, 10_000)}
 SCALE = 2.5e-3
 #: The user's classes take a capital: a(mean T - mean tau), which costs the kernel the same as
 #: sizes drawn per trader.
@@ -81,6 +88,31 @@ def user_trend_rule(market, position, capital, lag, entry, exit):
     return -capital if move < -entry else 0.0
 
 
+def user_value_rule_selects(market, position, capital, entry, exit, offset):
+    """:func:`user_value_rule` as choices between targets computed first, one choice a
+    statement (a nested conditional expression compiles to branches again)."""
+    gap = market.price - market.value - offset
+    enter = capital if gap < -entry else 0.0
+    enter = -capital if gap > entry else enter
+    keep_long = 0.0 if gap > -exit else position
+    keep_short = 0.0 if gap < exit else position
+    keep = keep_long if position > 0.0 else keep_short
+    return enter if position == 0.0 else keep
+
+
+def user_trend_rule_selects(market, position, capital, lag, entry, exit):
+    """:func:`user_trend_rule` as choices between targets computed first."""
+    n = market.step
+    before = market.prices[n - lag - 1] if n > lag else 0.0
+    move = market.price - before
+    enter = -capital if move < -entry else 0.0
+    enter = capital if move > entry else enter
+    keep_long = 0.0 if move < exit else position
+    keep_short = 0.0 if move > -exit else position
+    keep = keep_long if position > 0.0 else keep_short
+    return enter if position == 0.0 else keep
+
+
 class UserThresholdValue(DeclaredTrader):
     kind = "value"
     parameters = ("entry", "exit", "offset")
@@ -91,6 +123,23 @@ class UserThresholdTrend(DeclaredTrader):
     kind = "trend"
     parameters = ("lag", "entry", "exit")
     rule = staticmethod(user_trend_rule)
+
+
+class UserSelectsValue(DeclaredTrader):
+    kind = "value"
+    parameters = ("entry", "exit", "offset")
+    rule = staticmethod(user_value_rule_selects)
+
+
+class UserSelectsTrend(DeclaredTrader):
+    kind = "trend"
+    parameters = ("lag", "entry", "exit")
+    rule = staticmethod(user_trend_rule_selects)
+
+
+#: The user's classes of each user implementation: (value investor, trend follower).
+USER_CLASSES = {"compiled_user": (UserThresholdValue, UserThresholdTrend),
+                "compiled_user_selects": (UserSelectsValue, UserSelectsTrend)}
 
 
 def _market(impl: str, seed: int, **options):
@@ -104,11 +153,12 @@ def _market(impl: str, seed: int, **options):
 
     model = FarmerModel.empty(value_noise=0.01, price_noise=0.35, rng=seed, **options)
     entry, exit_ = (0.2, 4.0), (-0.2, 0.0)
-    if impl == "compiled_user":
-        UserThresholdValue.create_many(model, TRADERS // 2, capital=USER_SIZE, entry=entry,
-                                       exit=exit_, offset=(-2.0, 2.0))
-        UserThresholdTrend.create_many(model, TRADERS // 2, capital=USER_SIZE, lag=(1, 100),
-                                       entry=entry, exit=exit_)
+    if impl in USER_CLASSES:
+        value_cls, trend_cls = USER_CLASSES[impl]
+        value_cls.create_many(model, TRADERS // 2, capital=USER_SIZE, entry=entry, exit=exit_,
+                              offset=(-2.0, 2.0))
+        trend_cls.create_many(model, TRADERS // 2, capital=USER_SIZE, lag=(1, 100),
+                              entry=entry, exit=exit_)
     else:
         ThresholdValueInvestor.create_many(model, TRADERS // 2, entry=entry, exit=exit_,
                                            offset=(-2.0, 2.0), scale=SCALE)
@@ -166,6 +216,7 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
     for key, num, den in (("agents_speedup_vs_plain_mesa", "plain_mesa", "agents"),
                           ("compiled_speedup_vs_plain_mesa", "plain_mesa", "compiled"),
                           ("user_over_builtin", "compiled_user", "compiled"),
+                          ("user_selects_over_builtin", "compiled_user_selects", "compiled"),
                           ("compiled_over_floor", "compiled", "floor")):
         ratios[key], ratios[f"{key}_min"], ratios[f"{key}_max"] = ratio_spread(cpu[num],
                                                                                cpu[den])
@@ -192,6 +243,8 @@ def print_table(result: dict) -> None:
     print(f"user-declared over built-in threshold traders: {q['user_over_builtin']:.2f}x "
           f"(target <= {t['user_over_builtin']:g}x); compiled target <= "
           f"{t['compiled_ns_per_trader_step']:g} ns per trader-step (CPU time)")
+    print(f"the same, the user's rules written as choices (docs/strategies.md): "
+          f"{q['user_selects_over_builtin']:.2f}x")
     print(f"compiled engine over the floor kernel: {q['compiled_over_floor']:.2f}x")
 
 

@@ -123,6 +123,9 @@ def _fj_rows(result: dict) -> list[dict]:
                                                  "plain_mesa", True),
               "user_over_builtin": ("Farmer-Joshi user-declared over built-in, compiled",
                                     False),
+              "user_selects_over_builtin": ("Farmer-Joshi user-declared over built-in, "
+                                            "compiled, the user's rules written as choices",
+                                            False),
               "compiled_over_floor": ("Farmer-Joshi compiled engine over the floor kernel",
                                       False)}
     ratios = result["ratios"]

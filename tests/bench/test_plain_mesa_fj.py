@@ -9,7 +9,7 @@ import numpy as np
 
 from agents import ThresholdTrendFollower, ThresholdValueInvestor
 from market import FarmerModel
-from scenarios.bench.farmer_joshi import UserThresholdTrend, UserThresholdValue
+from scenarios.bench.farmer_joshi import USER_CLASSES
 from scenarios.bench.plain_mesa_fj import PlainFarmerJoshiModel, TrendFollower, ValueInvestor
 
 
@@ -37,8 +37,9 @@ def test_noiseless_plain_mesa_market_traces_the_package_market_to_the_bit():
         plain.step()
     prices = plain.datacollector.get_model_vars_dataframe()["price"].to_numpy()
     volume = plain.datacollector.get_model_vars_dataframe()["volume"].to_numpy()
+    # The built-in classes and each of the benchmark's user classes (if-chains, choices).
     for value_cls, trend_cls in ((ThresholdValueInvestor, ThresholdTrendFollower),
-                                 (UserThresholdValue, UserThresholdTrend)):
+                                 *USER_CLASSES.values()):
         model = _package_market(value_cls, trend_cls, vi, tf)
         model.run(400, engine="compiled")
         assert np.array_equal(model.results()["price"].to_numpy(), prices)
