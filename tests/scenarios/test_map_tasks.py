@@ -49,13 +49,13 @@ def test_on_dask_each_task_carries_its_priority_and_queued_ones_start_in_its_ord
             dask_client(workers=1) as client:
         client.submit(_hold, 0.0, pure=False).result()  # the worker is up and warm
         # The one worker is held while the tasks arrive behind it.
-        blocker = client.submit(_hold, 2.0, pure=False, priority=100)
+        blocker = client.submit(_hold, 4.0, pure=False, priority=100)
         time.sleep(0.3)
         done = []
         mapper = threading.Thread(target=lambda: done.extend(
             map_tasks(client, _started, [(j,) for j in range(6)], priority=priorities)))
         mapper.start()
-        time.sleep(0.8)
+        time.sleep(1.0)  # well inside the blocker's 4 s, on a slow machine too
         states = client.run_on_scheduler(pending)
         mapper.join()
         blocker.result()
