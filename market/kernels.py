@@ -26,7 +26,8 @@ is the random companion map ``X_{n+1} = J(n) X_n`` on the window
 ``X_n = (r_{n-theta_max}, ..., r_n)``. Applying ``J(n)`` shifts the window by one and computes
 one new component, so both kernels keep the window as a ring buffer and spend, per step, the
 cost of drawing the active set (:func:`sample_rows`, the engine's own sampler with the
-shortcuts of :func:`plan_shortcuts`, fed the same numpy Generator) plus one multiply-add per active trader. By linearity
+shortcuts of :func:`plan_shortcuts`, fed the same numpy Generator) plus one multiply-add per
+active trader. By linearity
 ``sum_theta A_n(theta) r_{n-theta}`` is accumulated trader by trader, so ``A_n`` is never
 materialised and nothing costs O(theta_max) per step.
 
@@ -877,8 +878,9 @@ def largest_exponent_kernel(
         replay_ptr[s]]``, in the sampler's order. Unused (any size) with :data:`SAMPLE`.
     replay_rows : ndarray of int32
         The rows (int32, as the kernel's own buffer of the active set: populations below
-        2**31 traders, a book of 137 GB). A recording that does not fit stops recording (the iteration goes on,
-        sampled as with :data:`SAMPLE`) and is reported by ``recorded``.
+        2**31 traders, a book of 137 GB). A recording that does not fit stops recording
+        (the iteration goes on, sampled as with :data:`SAMPLE`) and is reported by
+        ``recorded``.
     stream : ndarray of float64
         With :data:`STREAM`, the exponentials that ``rng`` would draw next, in order. Unused
         (any size) otherwise.
