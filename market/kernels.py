@@ -1,7 +1,7 @@
 """Compiled (numba) kernels: the activation sampler and everything that draws with it.
 
 Each function here restates, for speed, a rule whose reference lives in plain Python:
-:func:`sample_active` is :meth:`market.sampler.ActivationSampler.draw`, :func:`run_market` is
+:func:`sample_rows` is :meth:`market.sampler.ActivationSampler.draw`, :func:`run_market` is
 ``FarmerModel._step`` repeated, and the Lyapunov kernels apply the homogeneous part of the
 aggregate law of ``docs/model.md``. The tests hold each pair equal (to the bit, or to a dense
 numpy reference at rounding level). Compiled with ``cache=True`` (a second process reuses the
@@ -10,7 +10,7 @@ written.
 
 Why one file: numba checks a cached function against the time stamp of its own source file
 only, not of the functions it calls. A kernel in another file that calls
-:func:`sample_active` would keep running a stale copy of the sampler from its cache after the
+:func:`sample_rows` would keep running a stale copy of the sampler from its cache after the
 sampler changed, silently. Keeping every caller of the sampler here makes any change to the
 sampler invalidate all of them.
 
@@ -52,34 +52,6 @@ ALWAYS = -1.0  # market.sampler.ALWAYS
 
 
 @nb.njit(cache=True)
-def sample_active(rng, members, bin_ptr, bin_rate, accept, out):
-    """Compiled :meth:`ActivationSampler.draw`: same draws, same order, same result."""
-    k = 0
-    for b in range(bin_rate.size):
-        lo = bin_ptr[b]
-        hi = bin_ptr[b + 1]
-        c = bin_rate[b]
-        if c == ALWAYS:
-            for j in range(lo, hi):
-                out[k] = members[j]
-                k += 1
-            continue
-        pos = lo - 1
-        while True:
-            skip = rng.standard_exponential() * c
-            if skip >= hi - 1 - pos:
-                break
-            pos += 1 + int(skip)
-            a = accept[pos]
-            if a < 1.0:
-                if not rng.random() < a:
-                    continue
-            out[k] = members[pos]
-            k += 1
-    return k
-
-
-@nb.njit(cache=True)
 def plan_shortcuts(members, bin_ptr, accept):
     """``(exact, first)`` of a sampler plan, one entry per bin: whether the bin makes no
     thinning draws (every ``accept`` is 1), and the first row of a bin whose members are the
@@ -104,11 +76,11 @@ def plan_shortcuts(members, bin_ptr, accept):
 
 @nb.njit(cache=True, inline="always")
 def sample_rows(rng, members, bin_ptr, bin_rate, accept, exact, first, out):
-    """:func:`sample_active` with the shortcuts of :func:`plan_shortcuts`: no load of
-    ``accept`` in an exact bin, no load of ``members`` in a bin of consecutive rows. The same
-    draws in the same order and the same active set (``tests/market/test_sampler.py``); 5.6
-    instead of 7.5 ns per active trader on the paper's critical population (10^4 traders at
-    p = 0.01, in-process, 2026-12-18)."""
+    """The compiled sampler: :meth:`ActivationSampler.draw`'s draws in the same order and the
+    same active set (``tests/market/test_sampler.py``), with the shortcuts of
+    :func:`plan_shortcuts`: no load of ``accept`` in an exact bin, no load of ``members`` in a
+    bin of consecutive rows (5.6 instead of 7.5 ns per active trader without them, on the
+    paper's critical population: 10^4 traders at p = 0.01, in-process, 2026-12-18)."""
     k = 0
     for b in range(bin_rate.size):
         lo = bin_ptr[b]
@@ -138,8 +110,19 @@ def sample_rows(rng, members, bin_ptr, bin_rate, accept, exact, first, out):
 
 
 @nb.njit(cache=True)
+def sample_active(rng, members, bin_ptr, bin_rate, accept, out):
+    """Compiled :meth:`ActivationSampler.draw`: same draws, same order, same result.
+
+    :func:`sample_rows` with the plan's shortcuts worked out here (O(members) a call): for
+    one draw, or for tests; a loop of draws works them out once and calls
+    :func:`sample_rows`."""
+    exact, first = plan_shortcuts(members, bin_ptr, accept)
+    return sample_rows(rng, members, bin_ptr, bin_rate, accept, exact, first, out)
+
+
+@nb.njit(cache=True)
 def sample_stream(stream, cursor, members, bin_ptr, bin_rate, first, out):
-    """:func:`sample_active` for a plan without thinning draws, its exponentials read from
+    """:func:`sample_rows` for a plan without thinning draws, its exponentials read from
     ``stream[cursor:]`` instead of drawn: the same active set as from a generator whose next
     exponentials are those. Returns ``(k, cursor after)``, the cursor -1 if the stream ran
     out (``out`` is then incomplete). Its loop is :func:`sample_rows`'s with the draw
@@ -361,7 +344,7 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
     Restates, operation for operation, ``LinearTrader.order_rule``, ``MarketMaker.net`` and
     ``impact`` and the fill (:func:`book_fill`); the random draws are those of the module
     docstring of ``market.model``, in that order. The activation sampler is
-    :func:`sample_active` inlined (same draws, same order), with two shortcuts that save a
+    :func:`sample_rows` inlined (same draws, same order), with its two shortcuts that save a
     memory access per candidate: ``plan.exact[b]`` says that bin ``b`` makes no thinning
     draws, and ``plan.first[b] >= 0`` that its members are consecutive rows. ``book.rec`` is
     the trader book's row array: one 64-byte row per trader holds everything a step reads and
@@ -639,12 +622,13 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
 
 
 @nb.njit(cache=True)
-def rule_orders(rng, members, bin_ptr, bin_rate, accept, rows, rec, coef, ext, n, price,
-                value, r, eta, prices, values, returns, orders):
+def rule_orders(rng, members, bin_ptr, bin_rate, accept, exact, first, rows, rec, coef, ext,
+                n, price, value, r, eta, prices, values, returns, orders):
     """One step's active set and orders at time ``n``: the agent engine's one compiled call a
     step when every rule in the market is compiled (``FarmerModel._step``).
 
-    Draws the active set into ``rows`` (:func:`sample_active`, the draws of
+    Draws the active set into ``rows`` (:func:`sample_rows` with the plan's shortcuts
+    ``exact`` and ``first``, :func:`plan_shortcuts`: the draws of
     :meth:`ActivationSampler.draw`), then, for each active row in order, its order into
     ``orders``: the order loop of :func:`run_market` operation for operation (a linear
     strategy's ``c_i (a_r r_n + a_eta eta_n + a_lag r_{n - theta_i})``, a declared strategy's
@@ -658,7 +642,7 @@ def rule_orders(rng, members, bin_ptr, bin_rate, accept, rows, rec, coef, ext, n
     engine took 2.5 instead of 1.4 us a step at 10^4 traders and 413 instead of 220 at 10^6
     (measured 2026-12-17); the engine-equality tests hold the copies to the bit.
     """
-    k = sample_active(rng, members, bin_ptr, bin_rate, accept, rows)
+    k = sample_rows(rng, members, bin_ptr, bin_rate, accept, exact, first, rows)
     view = RuleMarket(n, price, value, r, eta, prices, values, returns, rng)
     net = 0.0
     for j in range(k):

@@ -589,7 +589,7 @@ class FarmerModel(mesa.Model):
     def _step(self, batch=None) -> None:
         rng = self.rng
         n = self.steps
-        sampler, _, _, buf, out, _ = self._sampling_plan()
+        sampler, exact, first, buf, out, _ = self._sampling_plan()
         book = self.trader_book
         mm = self.market_maker
         if batch is not None:
@@ -598,7 +598,7 @@ class FarmerModel(mesa.Model):
             # sampler and the per-trader calls below (tested to the bit).
             col = self.datacollector.array
             k, net = batch(rng, sampler.members, sampler.bin_ptr, sampler.bin_rate,
-                           sampler.accept, buf, book.rec, book.coef, book.ext, n,
+                           sampler.accept, exact, first, buf, book.rec, book.coef, book.ext, n,
                            self.price, self.value, self.ret, self.eta, col("price"),
                            col("value"), col("ret"), out)
             rows = buf[:k]

@@ -22,7 +22,8 @@ bin ends it (so a bin with K candidates costs K + 1 exponential draws). A candid
 ``p_i < q`` is then kept if ``rng.random() < p_i / q`` (thinning), drawn right after its gap;
 in a one-value bin no uniform is drawn.
 
-The compiled twin :func:`market.kernels.sample_active` draws the same numbers in the same
+The compiled twin :func:`market.kernels.sample_rows` (and :func:`~market.kernels.sample_active`,
+the same with the plan's shortcuts worked out per call) draws the same numbers in the same
 order from the same generator, so both give identical active sets and leave the generator in
 the same state; ``tests/market/test_sampler.py`` checks both that and the activation
 frequencies.

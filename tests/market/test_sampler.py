@@ -2,8 +2,9 @@
 
 ``docs/model.md``, step 1: every trader i is active at a step with probability p_i,
 independently of every other trader and of every other step. ``ActivationSampler.draw`` (pure
-Python, the reference) and ``market.kernels.sample_active`` must draw the same numbers in the
-same order, so they give identical active sets and leave the generator in the same state.
+Python, the reference) and ``market.kernels.sample_active`` (``sample_rows``, the compiled
+sampler, with the plan's shortcuts) must draw the same numbers in the same order, so they
+give identical active sets and leave the generator in the same state.
 """
 
 import math
@@ -66,8 +67,9 @@ def _reference_shortcuts(sampler):
 
 
 @pytest.mark.parametrize("name", list(SHORTCUT_CASES))
-def test_the_sampler_with_shortcuts_draws_what_sample_active_draws(name):
-    # The Lyapunov kernels sample with sample_rows: the same sets from the same numbers.
+def test_the_sampler_with_shortcuts_draws_what_the_reference_draws(name):
+    # Every kernel samples with sample_rows, its shortcuts worked out once: the same sets
+    # from the same numbers as ActivationSampler.draw.
     p = SHORTCUT_CASES[name]
     sampler = ActivationSampler(p)
     exact, first = plan_shortcuts(sampler.members, sampler.bin_ptr, sampler.accept)
@@ -76,7 +78,7 @@ def test_the_sampler_with_shortcuts_draws_what_sample_active_draws(name):
     out_ref = np.empty(p.size, dtype=np.int64)
     out_new = np.empty(p.size, dtype=np.int64)
     for _ in range(800):
-        k = compiled_draw(sampler, g_ref, out_ref)
+        k = sampler.draw(g_ref, out_ref)
         assert sample_rows(g_new, sampler.members, sampler.bin_ptr, sampler.bin_rate,
                            sampler.accept, exact, first, out_new) == k
         assert np.array_equal(out_ref[:k], out_new[:k])
