@@ -942,8 +942,9 @@ def largest_exponent_kernel(
             i = rows[first + j]
             # Choices between computed values, not branches: value investors and trend
             # followers come in random order, so a branch on the sign or the lag is
-            # mispredicted. Same sums to the bit (0.59 against 0.62 s for 5 x 10^5 steps of
-            # the paper's critical market, 2026-12-18).
+            # mispredicted. A sum the test fails for keeps its value, as the branch left it
+            # (0.59 against 0.62 s for 5 x 10^5 steps of the paper's critical market,
+            # 2026-12-18).
             w = w_r[i]
             pos = pos + w if w > 0.0 else pos
             neg = neg - w if w < 0.0 else neg

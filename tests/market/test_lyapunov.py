@@ -861,12 +861,16 @@ def test_streamed_exponentials_give_the_sampled_result_to_the_bit(monkeypatch, k
 
     modes = kernel_modes
     stream = lyap._Stream()
+    buffers = []
     for p in (0.3, 0.1, 0.5, 1.0):  # growing, shrinking, growing again; p = 1 draws nothing
         modes.clear()
         rng = np.random.default_rng(9)
         via = lyap._largest(_mixed(0.25, p), 5000, rng, None, None, None, stream)
         _same(via, largest_lyapunov(_mixed(0.25, p), 5000, rng=np.random.default_rng(9)))
         assert modes[0] == (kernels.SAMPLE if p == 1.0 else kernels.STREAM)
+        buffers.append(stream.buffer)
+    # One buffer, reserved at the first evaluation: a growing need neither copies nor moves it.
+    assert all(b is buffers[0] for b in buffers)
     # More distinct activities than exact bins: thinning draws, so sampled, not streamed.
     many = build_population(40, 0, capital=0.05, activity=list(np.linspace(0.1, 0.5, 40)))
     reference = largest_lyapunov(many, 3000, rng=np.random.default_rng(2))

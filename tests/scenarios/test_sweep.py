@@ -453,3 +453,8 @@ def test_the_local_cluster_runs_with_its_own_dask_settings_and_leaves_the_caller
     # Dask's default sets it in every worker, and in the driver's own environment.
     assert "MALLOC_TRIM_THRESHOLD_" not in os.environ
     assert list(trim.values()) == [None]
+    # A caller who sets it keeps it, in the workers too.
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "131072")
+    with dask_client(workers=1) as client:
+        trim = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    assert list(trim.values()) == ["131072"]
