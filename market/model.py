@@ -684,6 +684,9 @@ class FarmerModel(mesa.Model):
             For a bad ``steps`` or ``engine``, or a run past the memory bound.
         MarketDivergence
             If the market explodes; the series up to and including that step are kept.
+        ModelStateLost
+            If a compiled rule raised inside the compiled engine (its error is the cause), and
+            on every later run of such a model.
 
         Notes
         -----
