@@ -312,10 +312,19 @@ class HillResult(Result):
             lines.append(f"{kk:>10d} {kk / self.n:>10.3g} {a:>10.4g} {a / math.sqrt(kk):>10.3g}")
         return "\n".join(lines)
 
+    def drawn(self, logx: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``(k, alpha)`` at the points a Hill plot draws on that axis scale: every ``k`` up
+        to a few thousand, otherwise about that many, evenly spaced on the axis (on a log
+        axis, every ``k`` where they are closer than one apart). The data to keep beside a
+        figure; :meth:`plot` and :meth:`TailIndexResult.plot` draw exactly these."""
+        idx = _plot_index(self.k.size, logx)
+        return self.k[idx], self.alpha[idx]
+
     def plot(self, ax=None, *, logx: bool = False, band: bool = True):
         """Hill plot ``(k, 1/H_{k,n})``, with a pointwise asymptotic 95% band if ``band``.
 
-        At most a few thousand points are drawn (evenly spaced on the chosen axis scale).
+        At most a few thousand points are drawn (evenly spaced on the chosen axis scale:
+        :meth:`drawn`).
         """
         ax = new_axes(ax)
         _draw_hill_curve(ax, self.k, self.alpha, logx=logx, band=band)

@@ -192,8 +192,11 @@ def _figures(out: Path, params: dict, mu: float, r: np.ndarray, est) -> tuple:
     ax.legend()
     ax.set_title(f"Hill plot, value investors only (k chosen: {est.k})")
     figs.append(save_figure(fig, out / "hill_plot.png"))
-    write_frame(out / "hill_plot.csv",
-                pd.DataFrame({"k": est.hill.k, "alpha": est.hill.alpha}).set_index("k"))
+    # The points the figure draws (log-spaced k, every k up to about 300), not every k: on
+    # 4 x 10^6 steps that would be 1.3 million rows (34 MB, 2-4 s to write); the whole curve
+    # is analysis.tails.hill_estimates of the returns.
+    k, alpha = est.hill.drawn(logx=True)
+    write_frame(out / "hill_plot.csv", pd.DataFrame({"k": k, "alpha": alpha}).set_index("k"))
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     ccdf_plot(r, tail_fit=est, ax=ax)
     ax.set_title("Tail of |r|: empirical CCDF, fitted power law and a Gaussian")

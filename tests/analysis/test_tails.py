@@ -288,6 +288,27 @@ def test_results_summarise_and_plot():
     assert res.bootstrap.plot().get_yscale() == "log"
 
 
+def test_drawn_are_the_points_the_hill_plots_draw():
+    x = np.random.default_rng(91).standard_t(3, 200_000)
+    h = hill_estimates(x)
+    res = tail_index(x, rng=3, n_boot=50)
+    assert res.hill.k.size > 4000  # thinned too
+    for hill, logx, draw in ((h, False, lambda ax: h.plot(ax, logx=False)),
+                             (h, True, lambda ax: h.plot(ax, logx=True)),
+                             (res.hill, True, res.plot)):
+        ax = draw(plt.subplots()[1])
+        k, alpha = hill.drawn(logx=logx)
+        line = ax.get_lines()[0]
+        assert np.array_equal(line.get_xdata(), k) and np.array_equal(line.get_ydata(), alpha)
+        assert 1000 < k.size <= 4000 < hill.k.size and np.all(np.diff(k) > 0)
+        assert np.array_equal(alpha, hill.alpha[k - 1])
+        plt.close(ax.figure)
+    k, _ = h.drawn(logx=True)
+    assert np.array_equal(k[:100], np.arange(1, 101))  # every k where they are dense
+    small = hill_estimates(x[:2000])
+    assert np.array_equal(small.drawn()[0], small.k)  # few enough: all of them
+
+
 # ------------------------------------------------------------------------------- bad input
 
 
