@@ -809,11 +809,13 @@ def build_parser(prog: str = "farmer-abm") -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="small sizes, for a smoke check")
     bench.add_argument("--repeats", type=_integral(), default=3,
                        help="timed runs per configuration")
-    bench.add_argument("--only", default=None, choices=("calibrate", "sweep", "farmer-joshi"),
+    bench.add_argument("--only", default=None,
+                       choices=("calibrate", "sweep", "farmer-joshi", "paper"),
                        help="run this benchmark alone (calibrate: the example calibration, "
                        "minutes, not in the default run; sweep: the sweep's overhead; "
                        "farmer-joshi: the Table 1 threshold market on every engine and the "
-                       "floor kernel; default: all but calibrate)")
+                       "floor kernel; paper: python run.py paper, each repeat a new process "
+                       "with its own cluster; default: all but calibrate)")
     bench.add_argument("--json", action="store_true",
                        help="print the results as JSON (the summary's rows and its Markdown "
                        "included)")

@@ -2,12 +2,12 @@
 
 
 #: Benchmarks that ``run.py bench --only NAME`` runs alone.
-ONLY = ("calibrate", "sweep", "farmer-joshi")
+ONLY = ("calibrate", "sweep", "farmer-joshi", "paper")
 
 
 def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
             only: str | None = None, markdown: bool = False) -> dict:
-    """Run the engine, Farmer-Joshi, sweep, store and analysis benchmarks side by side.
+    """Run the engine, Farmer-Joshi, sweep, store, analysis and paper benchmarks side by side.
 
     Prints each benchmark's detailed table, then one summary table of every headline figure
     (:mod:`.summary`: the median over ``repeats`` runs with its range, the unit and the target
@@ -18,7 +18,8 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
     ``only="calibrate"`` runs the calibration benchmark alone (:mod:`.calibrate`; minutes, so
     not part of the default run); ``only="sweep"`` the sweep benchmark alone (:mod:`.sweep`);
     ``only="farmer-joshi"`` the Farmer-Joshi benchmark alone (:mod:`.farmer_joshi`, under the
-    key ``"farmer_joshi"``), followed by its rows of the summary table.
+    key ``"farmer_joshi"``), followed by its rows of the summary table; ``only="paper"``
+    ``python run.py paper`` alone (:mod:`.paper`), followed by its rows.
     """
     import json
 
@@ -29,12 +30,19 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
             from . import sweep as bench_sweep
 
             out = {only: bench_sweep.run(quick=quick, repeats=repeats, echo=not as_json)}
-        elif only == "farmer-joshi":
-            from . import farmer_joshi as bench_fj
+        elif only in ("farmer-joshi", "paper"):
             from .summary import markdown_table, summary_rows, text_table
 
-            out = {"farmer_joshi": bench_fj.run(quick=quick, repeats=repeats,
+            if only == "paper":
+                from . import paper as bench_paper
+
+                out = {"paper": bench_paper.run(quick=quick, repeats=repeats,
                                                 echo=not as_json)}
+            else:
+                from . import farmer_joshi as bench_fj
+
+                out = {"farmer_joshi": bench_fj.run(quick=quick, repeats=repeats,
+                                                    echo=not as_json)}
             rows = summary_rows(out)
             if not as_json:
                 print(f"\nSummary: median of {repeats} runs and their range (min - max)")
@@ -50,6 +58,7 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
     from . import analysis as bench_analysis
     from . import engine as bench_engine
     from . import farmer_joshi as bench_fj
+    from . import paper as bench_paper
     from . import store as bench_store
     from . import sweep as bench_sweep
     from .summary import markdown_table, summary_rows, text_table
@@ -64,6 +73,7 @@ def run_all(quick: bool = False, as_json: bool = False, repeats: int = 3,
     if echo:
         print()
         bench_analysis.print_table(rows)
+    out["paper"] = bench_paper.run(quick=quick, repeats=repeats, echo=echo)
     out["summary"] = summary_rows(out)
     out["summary_markdown"] = markdown_table(out["summary"])
     if as_json:

@@ -166,6 +166,13 @@ def child_command(module: str, *args) -> list:
     return [sys.executable, "-c", _CHILD, PROJECT_ROOT, module, "--child", *map(str, args)]
 
 
+def cli_command(*args) -> list:
+    """The command that runs the package's command line (``farmer-abm *args``) in a new
+    Python process, importing the code from :data:`PROJECT_ROOT`."""
+    program = _CHILD_PATH + "from scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
+    return [sys.executable, "-c", program, PROJECT_ROOT, *map(str, args)]
+
+
 def spawn_child(module: str, args, cache_dir: str, what: str) -> dict:
     """Run ``module.main(["--child", *args])`` in a new process (the numba cache in
     ``cache_dir``) and return the JSON its last line prints; ``what`` names it in an error."""
@@ -182,7 +189,7 @@ def _spawn(impl, n_traders, steps, repeats, cache_dir) -> dict:
                        f"{impl} N={n_traders}")
 
 
-def _progress(text: str) -> None:
+def progress(text: str) -> None:
     """Show what is being timed on a terminal's stderr, overwritten by the next line."""
     if sys.stderr.isatty():
         print(f"\r\033[K{text}", end="", file=sys.stderr, flush=True)
@@ -195,15 +202,15 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
     with tempfile.TemporaryDirectory(prefix="farmer-numba-cache-") as cache:
         # A cold process compiles into the empty cache; the next one reuses it.
         if echo:
-            _progress("bench: compiled engine start-up")
+            progress("bench: compiled engine start-up")
         cold = _spawn("compiled", 1_000, 10, 1, cache)
         warm = _spawn("compiled", 1_000, 10, 1, cache)
         for impl, n, steps in plan:
             if echo:
-                _progress(f"bench: {impl} N={n:,} ({repeats} x {steps:,} steps)")
+                progress(f"bench: {impl} N={n:,} ({repeats} x {steps:,} steps)")
             rows.append(_spawn(impl, n, steps, repeats, cache))
         if echo:
-            _progress("")
+            progress("")
     by = {(r["impl"], r["traders"]): r for r in rows}
     ratios = []
     for n in sorted({r["traders"] for r in rows}):

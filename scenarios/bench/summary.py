@@ -197,8 +197,20 @@ def _analysis_rows(rows: list[dict]) -> list[dict]:
             for r in rows]
 
 
+def _paper_rows(result: dict) -> list[dict]:
+    target = result.get("targets", {}).get("wall_seconds")
+    rows = []
+    for r in result["rows"]:
+        config = f"{r['config']}, {r['workers']}"
+        rows.append(_row("python run.py paper (wall)", config, _from(r, "wall_seconds"), "s",
+                         r["repeats"], target))
+        rows.append(_row("python run.py paper (CPU, its processes)", config,
+                         _from(r, "cpu_seconds"), "s", r["repeats"]))
+    return rows
+
+
 _SECTIONS = {"engine": _engine_rows, "farmer_joshi": _fj_rows, "sweep": _sweep_rows,
-             "store": _store_rows, "analysis": _analysis_rows}
+             "store": _store_rows, "analysis": _analysis_rows, "paper": _paper_rows}
 
 
 def summary_rows(result: dict) -> list[dict]:
@@ -208,7 +220,7 @@ def summary_rows(result: dict) -> list[dict]:
     ----------
     result : dict
         ``run_all``'s result; any of its sections ``engine``, ``farmer_joshi``, ``sweep``,
-        ``store``, ``analysis`` may be missing.
+        ``store``, ``analysis``, ``paper`` may be missing.
 
     Returns
     -------

@@ -88,7 +88,12 @@ def _result():
                 {"name": "autocorrelation r and |r|, lags 0..1000", "n": 10**6, "repeats": 3,
                  "median_seconds": 0.06, "min_seconds": 0.05, "max_seconds": 0.07,
                  "target_seconds": 2.0, "at_target_size": False}]
+    paper = {"config": "default sizes", "workers": "local cluster, one per core", "repeats": 3,
+             "identical_numbers": True}
+    add_spread(paper, "wall_seconds", [70.0, 66.0, 75.0])
+    add_spread(paper, "cpu_seconds", [130.0, 128.0, 140.0])
     return {
+        "paper": {"rows": [paper], "targets": {"wall_seconds": 60.0}},
         "engine": {"rows": engine_rows,
                    "speedups": [_speedup(engine_rows[0], r) for r in engine_rows[1:3]],
                    "compile": {"cold_first_step_s": 1.5, "cached_first_step_s": 0.3},
@@ -113,7 +118,8 @@ def test_one_row_per_headline_figure_each_median_within_its_range():
                 + 2 * 3 + 1          # sweep overhead wall and CPU per row, throughput 2 / 1
                 + 2 * 2              # and over parallel loops, for the rows of two workers
                 + 4 + 3              # store bytes, time ratio, two peak RSS; three reads
-                + 2)                 # analysis
+                + 2                  # analysis
+                + 2)                 # paper wall and CPU
     assert len(rows) == expected
     for row in rows:
         assert row["min"] <= row["median"] <= row["max"], row
@@ -147,6 +153,12 @@ def test_one_row_per_headline_figure_each_median_within_its_range():
     # A target set for 10^7 points is not shown against a smaller (--quick) run.
     assert by[("analysis autocorrelation r and |r|, lags 0..1000", "n=1,000,000")]["target"] \
         is None
+    paper = by[("python run.py paper (wall)", "default sizes, local cluster, one per core")]
+    assert (paper["median"], paper["min"], paper["max"]) == (70.0, 66.0, 75.0)
+    assert paper["target"] == "<= 60" and paper["n"] == 3
+    assert by[("python run.py paper (CPU, its processes)",
+               "default sizes, local cluster, one per core")]["target"] is None
+    assert rows[-1]["what"] == "python run.py paper (CPU, its processes)"  # the last section
     read = by[("store read-back peak RSS, chunks", "1,000,000 steps")]
     assert (read["median"], read["max"], read["unit"]) == (122.5, 125.0, "MB")
 

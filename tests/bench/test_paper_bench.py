@@ -1,0 +1,103 @@
+"""``python run.py bench --only paper``: papers in new processes, the same numbers in each.
+
+No timing is checked (speed is measured by the benchmark, never in unit tests). The
+comparison of two paper folders is pinned on hand-made folders; one real run of the small
+paper checks the whole path: a new process with its own cluster, its CPU counted with its
+workers', and its numbers compared with those of the serial warm-up of the same sizes.
+"""
+
+import json
+import sys
+
+import pytest
+
+from scenarios.bench import paper as bench_paper
+
+
+def _folder(root, wall, csv=b"k,alpha\n1,2.5\n", extra=None):
+    (root / "critical").mkdir(parents=True)
+    (root / "summary.json").write_text(json.dumps(
+        {"scenario": "paper", "wall_seconds": wall, "claims": [{"value": 1.25}]}))
+    (root / "critical" / "summary.json").write_text(json.dumps(
+        {"runs": [{"lyapunov": -0.01, "wall_seconds": wall}], "wall_seconds": wall}))
+    (root / "critical" / "fig.csv").write_bytes(csv)
+    (root / "critical" / "fig.png").write_bytes(bytes([wall % 256]))  # figures: not compared
+    if extra:
+        (root / extra).write_text("{}")
+    return root
+
+
+def test_differences_ignore_wall_times_and_figures_but_not_numbers(tmp_path):
+    a = _folder(tmp_path / "a", 70)
+    assert bench_paper.differences(a, _folder(tmp_path / "b", 66)) == []
+    c = _folder(tmp_path / "c", 70, csv=b"k,alpha\n1,2.5000000000000004\n")
+    assert bench_paper.differences(a, c) == ["critical/fig.csv"]
+    d = _folder(tmp_path / "d", 70, extra="critical/more.json")
+    assert bench_paper.differences(a, d) == ["critical/more.json"]
+    e = _folder(tmp_path / "e", 70)
+    (e / "summary.json").write_text(json.dumps(
+        {"scenario": "paper", "wall_seconds": 70, "claims": [{"value": 1.2500000000000002}]}))
+    assert bench_paper.differences(a, e) == ["summary.json"]
+
+
+def test_a_difference_between_repeats_is_an_error(monkeypatch, tmp_path):
+    monkeypatch.setattr(bench_paper, "_paper", lambda out, *args: (
+        out.mkdir(parents=True), (out / "x.csv").write_text(out.name),
+        {"wall_seconds": 1.0, "cpu_seconds": 2.0, "user_seconds": 1.5,
+         "system_seconds": 0.5})[-1])
+    with pytest.raises(RuntimeError, match="different numbers"):
+        bench_paper.run(quick=True, repeats=2, echo=False)
+
+
+def test_timed_counts_the_cpu_of_the_processes_the_child_waited_for():
+    # The child itself sleeps; its own child burns about 0.5 s of CPU and is waited for, as
+    # the paper's process waits for its cluster's workers.
+    burn = "import time; t = time.process_time(); exec('while time.process_time() - t < 0.5: pass')"
+    cmd = [sys.executable, "-c",
+           f"import subprocess, sys; subprocess.run([sys.executable, '-c', {burn!r}], check=True)"]
+    got = bench_paper.timed(cmd, "burner")
+    assert got["cpu_seconds"] >= 0.5
+    assert got["wall_seconds"] >= 0.5
+
+
+def test_a_failing_paper_reports_its_error(tmp_path):
+    with pytest.raises(RuntimeError, match="--steps"):
+        bench_paper._paper(tmp_path / "out", "--steps", "5")
+
+
+@pytest.mark.slow
+def test_small_paper_in_new_processes_gives_the_serial_numbers():
+    result = bench_paper.run(quick=True, repeats=1, echo=False)
+    (row,) = result["rows"]
+    assert row["identical_numbers"] and row["repeats"] == 1
+    assert result["targets"] == {}  # the target is for the default sizes
+    assert row["wall_seconds"] > 0 and row["cpu_seconds"] > 0
+    assert row["cpu_seconds"] == pytest.approx(row["user_seconds"] + row["system_seconds"])
+
+
+def test_only_paper_runs_that_benchmark_alone_then_its_summary_rows(monkeypatch, capsys):
+    import importlib
+
+    from scenarios import bench
+    from scenarios.bench.summary import add_spread, summary_rows, text_table
+    from scenarios.cli import main
+
+    row = {"config": "default sizes", "workers": "local cluster, one per core", "repeats": 2,
+           "identical_numbers": True}
+    for key, values in (("wall_seconds", [70.0, 66.0]), ("cpu_seconds", [130.0, 128.0])):
+        add_spread(row, key, values)
+    section = {"rows": [row], "targets": dict(bench_paper.TARGETS)}
+    calls = []
+    monkeypatch.setattr(bench_paper, "run", lambda quick=False, repeats=3, echo=True: (
+        calls.append((quick, repeats, echo)), section)[-1])
+
+    def elsewhere(*args, **kwargs):
+        raise AssertionError("only the paper benchmark may run")
+
+    for name in ("engine", "farmer_joshi", "sweep", "store", "analysis"):
+        monkeypatch.setattr(importlib.import_module(f"scenarios.bench.{name}"), "run", elsewhere)
+    assert list(bench.run_all(only="paper", repeats=2)) == ["paper"]
+    assert calls == [(False, 2, True)]
+    assert text_table(summary_rows({"paper": section})) in capsys.readouterr().out
+    assert main(["bench", "--only", "paper", "--quick", "--repeats", "1"]) == 0
+    assert calls[-1] == (True, 1, True)
