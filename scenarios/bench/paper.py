@@ -7,9 +7,10 @@ resources of the child and of its descendants it waited for). Before the first r
 small paper (``--steps 10000 --seeds 1 --serial``) fills the numba cache, so that no repeat
 compiles. ``quick`` times that small paper instead of the default one, on the local cluster.
 
-The repeats must give the same numbers (with ``quick``, those of the serial warm-up too): every ``summary.json`` with its ``wall_seconds`` left
-out, and every CSV file byte for byte, are compared with the first repeat's, and a difference
-is an error (the paper's numbers do not depend on the run). Figures (PNG) and ``REPORT.md``,
+The repeats must give the same numbers (with ``quick``, those of the serial warm-up too):
+every ``summary.json`` with its ``wall_seconds`` left out, and every CSV file byte for byte,
+are compared with the first repeat's, and a difference is an error (the paper's numbers do
+not depend on the run). Figures (PNG) and ``REPORT.md``,
 which quote times, are not compared.
 """
 
@@ -25,7 +26,7 @@ from pathlib import Path
 from .engine import cli_command, progress
 from .summary import add_spread
 
-__all__ = ["run", "print_table", "TARGETS", "QUICK_ARGS"]
+__all__ = ["run", "print_table", "timed", "differences", "TARGETS", "QUICK_ARGS"]
 
 #: The issue's target for the default paper on this 2-core machine (seconds, wall).
 TARGETS = {"wall_seconds": 60.0}
@@ -33,14 +34,21 @@ TARGETS = {"wall_seconds": 60.0}
 #: The sizes of the small paper: the warm-up of every run, and what ``quick`` times.
 QUICK_ARGS = ("--steps", "10000", "--seeds", "1")
 
+
 def timed(cmd: list, what: str) -> dict:
     """Run ``cmd``; its wall seconds and the CPU seconds of it and of the processes it waited
     for (``os.wait4``). A failure raises ``RuntimeError`` with its stderr."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    err = proc.stderr.read().decode(errors="replace")  # until the child closes it
-    proc.stderr.close()
-    _, status, usage = os.wait4(proc.pid, 0)
+    try:
+        err = proc.stderr.read().decode(errors="replace")  # until the child closes it
+        _, status, usage = os.wait4(proc.pid, 0)
+    except BaseException:  # Ctrl-C: the child goes too (its workers follow their nanny)
+        proc.kill()
+        proc.wait()
+        raise
+    finally:
+        proc.stderr.close()
     wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
