@@ -187,7 +187,7 @@ def _figures(out: Path, params: dict, mu: float, r: np.ndarray, est) -> tuple:
                 pd.DataFrame({"theta": alt.theta, "k": alt.k, "alpha": alt.alpha})
                 .set_index("theta"))
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    est.plot(ax=ax)
+    est.plot(ax=ax, logx=True)  # the axis of the points hill_plot.csv keeps
     ax.axhline(mu, color="C3", ls="--", lw=1, label=f"Kesten mu = {mu:.3f}")
     ax.legend()
     ax.set_title(f"Hill plot, value investors only (k chosen: {est.k})")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import tempfile
 import time
@@ -37,20 +38,28 @@ QUICK_ARGS = ("--steps", "10000", "--seeds", "1")
 
 def timed(cmd: list, what: str) -> dict:
     """Run ``cmd``; its wall seconds and the CPU seconds of it and of the processes it waited
-    for (``os.wait4``). A failure raises ``RuntimeError`` with its stderr."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        err = proc.stderr.read().decode(errors="replace")  # until the child closes it
-        _, status, usage = os.wait4(proc.pid, 0)
-    except BaseException:  # Ctrl-C: the child goes too (its workers follow their nanny)
-        proc.kill()
-        proc.wait()
-        raise
-    finally:
-        proc.stderr.close()
-    wall = time.perf_counter() - t0
-    proc.returncode = os.waitstatus_to_exitcode(status)
+    for (``os.wait4``). A failure raises ``RuntimeError`` with its stderr. Interrupted
+    (Ctrl-C), it interrupts the child too, as a Ctrl-C at a terminal would (the paper then
+    cancels its tasks and closes its cluster), and kills it if it has not ended 10 s later."""
+    # stderr to a file, not a pipe: a pipe read to its end could wait on a grandchild that
+    # inherited it and outlived the child.
+    with tempfile.TemporaryFile() as err_file:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file)
+        try:
+            _, status, usage = os.wait4(proc.pid, 0)
+        except BaseException:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            raise
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        err_file.seek(0)
+        err = err_file.read().decode(errors="replace")
     if proc.returncode != 0:
         raise RuntimeError(f"benchmark child {what} failed (exit {proc.returncode}):\n{err}")
     return {"wall_seconds": wall, "cpu_seconds": usage.ru_utime + usage.ru_stime,
@@ -92,26 +101,33 @@ def differences(a: Path, b: Path) -> list[str]:
 
 
 def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
-    """Time ``repeats`` papers (the small one with ``quick``); see the module docstring."""
+    """Time ``repeats`` papers (the small one with ``quick``); see the module docstring.
+
+    The row's ``identical_numbers`` is True when the folders compared gave the same numbers,
+    None when there was only one to compare (one repeat of the default paper).
+    """
     args = QUICK_ARGS if quick else ()
+    show = progress if echo else (lambda text: None)
     with tempfile.TemporaryDirectory(prefix="farmer-paper-bench-") as tmp:
         tmp = Path(tmp)
-        progress("paper: warm-up (small, serial)")
-        _paper(tmp / "warm-up", *QUICK_ARGS, "--serial")
-        runs = []
-        for i in range(repeats):
-            progress(f"paper: repeat {i + 1} of {repeats}")
-            runs.append(_paper(tmp / f"repeat-{i}", *args))
+        try:
+            show("paper: warm-up (small, serial)")
+            _paper(tmp / "warm-up", *QUICK_ARGS, "--serial")
+            runs = []
+            for i in range(repeats):
+                show(f"paper: repeat {i + 1} of {repeats}")
+                runs.append(_paper(tmp / f"repeat-{i}", *args))
+        finally:
+            show("")
         # The small warm-up ran serially at the sizes of a quick repeat: its numbers too.
         base = "warm-up" if quick else "repeat-0"
-        differ = {name: d for name in (f"repeat-{i}" for i in range(repeats))
-                  if name != base and (d := differences(tmp / base, tmp / name))}
-    progress("")
+        others = [f"repeat-{i}" for i in range(repeats) if f"repeat-{i}" != base]
+        differ = {name: d for name in others if (d := differences(tmp / base, tmp / name))}
     if differ:
         raise RuntimeError(f"paper runs gave different numbers: {differ}")
     row = {"config": "small (" + " ".join(QUICK_ARGS) + ")" if quick else "default sizes",
            "workers": "local cluster, one per core", "repeats": repeats,
-           "identical_numbers": True}
+           "identical_numbers": True if others else None}
     for key in ("wall_seconds", "cpu_seconds", "user_seconds", "system_seconds"):
         add_spread(row, key, [r[key] for r in runs])
     result = {"rows": [row], "targets": {} if quick else dict(TARGETS)}
@@ -126,4 +142,5 @@ def print_table(result: dict) -> None:
         print(f"  {row['config']}: wall {row['wall_seconds']:.1f} s "
               f"[{row['wall_seconds_min']:.1f} - {row['wall_seconds_max']:.1f}], CPU "
               f"{row['cpu_seconds']:.1f} s (system {row['system_seconds']:.1f}), "
-              f"{row['repeats']} repeats, the same numbers in each")
+              f"{row['repeats']} repeat(s)"
+              + {True: ", the same numbers in each", None: ""}[row["identical_numbers"]])

@@ -8,6 +8,7 @@ workers', and its numbers compared with those of the serial warm-up of the same 
 
 import json
 import sys
+import time
 
 import pytest
 
@@ -40,13 +41,58 @@ def test_differences_ignore_wall_times_and_figures_but_not_numbers(tmp_path):
     assert bench_paper.differences(a, e) == ["summary.json"]
 
 
-def test_a_difference_between_repeats_is_an_error(monkeypatch, tmp_path):
-    monkeypatch.setattr(bench_paper, "_paper", lambda out, *args: (
-        out.mkdir(parents=True), (out / "x.csv").write_text(out.name),
-        {"wall_seconds": 1.0, "cpu_seconds": 2.0, "user_seconds": 1.5,
-         "system_seconds": 0.5})[-1])
+def _fake_paper(differing):
+    """A stand-in for one paper run: writes a CSV whose content differs in ``differing``."""
+    def paper(out, *args):
+        out.mkdir(parents=True)
+        (out / "x.csv").write_text("other" if out.name in differing else "same")
+        return {"wall_seconds": 1.0, "cpu_seconds": 2.0, "user_seconds": 1.5,
+                "system_seconds": 0.5}
+    return paper
+
+
+@pytest.mark.parametrize("quick, differing", [
+    (False, {"repeat-1"}),          # the default paper: each repeat against the first
+    (True, {"warm-up"}),            # quick: every repeat against the serial warm-up too
+])
+def test_a_difference_between_repeats_is_an_error(monkeypatch, quick, differing):
+    monkeypatch.setattr(bench_paper, "_paper", _fake_paper(differing))
     with pytest.raises(RuntimeError, match="different numbers"):
-        bench_paper.run(quick=True, repeats=2, echo=False)
+        bench_paper.run(quick=quick, repeats=2, echo=False)
+    monkeypatch.setattr(bench_paper, "_paper", _fake_paper(set()))
+    (row,) = bench_paper.run(quick=quick, repeats=2, echo=False)["rows"]
+    assert row["identical_numbers"] is True
+
+
+def test_one_repeat_of_the_default_paper_claims_no_comparison(monkeypatch, capsys):
+    monkeypatch.setattr(bench_paper, "_paper", _fake_paper({"warm-up"}))  # other sizes
+    result = bench_paper.run(quick=False, repeats=1, echo=True)
+    assert result["rows"][0]["identical_numbers"] is None
+    assert "same numbers" not in capsys.readouterr().out
+
+
+def test_an_interrupted_timing_interrupts_its_child(monkeypatch, tmp_path):
+    # The child records SIGINT in a file, then exits; the interruption is a KeyboardInterrupt
+    # raised while the parent waits, as a Ctrl-C would.
+    flag = tmp_path / "interrupted"
+    child = ("import signal, sys, time\n"
+             "def stop(*_):\n"
+             f"    open({str(flag)!r}, 'w').write('yes'); sys.exit(1)\n"
+             "signal.signal(signal.SIGINT, stop)\n"
+             "print('ready', flush=True, file=sys.stderr)\n"
+             "time.sleep(60)\n")
+    real_wait4 = bench_paper.os.wait4
+
+    def interrupted_wait4(pid, options):
+        time.sleep(1.0)  # the child installs its handler
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bench_paper.os, "wait4", interrupted_wait4)
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        bench_paper.timed([sys.executable, "-c", child], "sleeper")
+    monkeypatch.setattr(bench_paper.os, "wait4", real_wait4)
+    assert flag.read_text() == "yes" and time.perf_counter() - t0 < 30
 
 
 def test_timed_counts_the_cpu_of_the_processes_the_child_waited_for():
