@@ -87,6 +87,18 @@ MODEL_STATE = ("steps", "price", "value", "ret", "eta", "xi", "net_order",
 MAKER_STATE = ("net_order", "inventory", "last_noise", "liquidity", "price_noise")
 
 
+def restored(model):
+    """``model`` rebuilt from its ``state()`` by ``FarmerModel.from_state``, in memory (no
+    store), with the original's data collector: the series so far, as a store would hold
+    them."""
+    from market import FarmerModel
+
+    meta, arrays = model.state()
+    copy = FarmerModel.from_state(meta, arrays)
+    copy.datacollector = model.datacollector
+    return copy
+
+
 def assert_same_run(a, b, *, check_unique_id: bool = True, capital: bool = True) -> None:
     """Two models ran the same market, in everything a user can read.
 

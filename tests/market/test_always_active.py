@@ -24,7 +24,7 @@ from agents import (
 from agents.book import ACTIVATIONS, HOLDINGS, LAST_ACTIVE_STEP, LAST_ORDER
 from market import FarmerModel, MarketDivergence
 
-from ._util import assert_same_run, kill_once_checkpointed, stingy_active_sets
+from ._util import assert_same_run, kill_once_checkpointed, restored, stingy_active_sets
 from .test_declared import EmaMomentum
 
 BLOCK = 72  # rows 0 .. BLOCK - 1 are always active
@@ -140,9 +140,7 @@ def test_block_state_round_trip_mid_run():
     reference, model = block_market(), block_market()
     reference.run(2_000, engine="agents")
     model.run(777, engine="compiled")
-    meta, arrays = model.state()
-    copy = FarmerModel.from_state(meta, arrays)
-    copy.datacollector = model.datacollector
+    copy = restored(model)
     copy.run(1_223, engine="compiled")
     assert_same_run(reference, copy)
 

@@ -14,7 +14,7 @@ from agents import NoiseTrader, ThresholdTrendFollower, ThresholdValueInvestor
 from market import FarmerModel
 from market.checkpoint import Run
 
-from ._util import assert_same_run, kill_once_checkpointed
+from ._util import assert_same_run, kill_once_checkpointed, restored
 from .test_declared import EmaMomentum, Jittery
 
 STEPS = 6_000
@@ -62,9 +62,7 @@ def test_declared_market_state_round_trip_mid_run():
     reference, model = market(), market()
     reference.run(3_000, engine="compiled")
     model.run(1_200, engine="agents")
-    meta, arrays = model.state()
-    copy = FarmerModel.from_state(meta, arrays)
-    copy.datacollector = model.datacollector  # the series so far (a store would hold it)
+    copy = restored(model)
     copy.run(1_800, engine="compiled")
     assert_same_run(reference, copy)
 
