@@ -65,8 +65,13 @@ def test_a_difference_between_repeats_is_an_error(monkeypatch, quick, differing)
 
 
 def test_one_repeat_of_the_default_paper_claims_no_comparison(monkeypatch, capsys):
-    monkeypatch.setattr(bench_paper, "_paper", _fake_paper({"warm-up"}))  # other sizes
+    calls = []
+    fake = _fake_paper({"warm-up"})  # other sizes
+    monkeypatch.setattr(bench_paper, "_paper", lambda out, *args: (
+        calls.append((out.name, args)), fake(out, *args))[-1])
     result = bench_paper.run(quick=False, repeats=1, echo=True)
+    # First the small serial paper that fills the numba cache, then the default one.
+    assert calls == [("warm-up", (*bench_paper.QUICK_ARGS, "--serial")), ("repeat-0", ())]
     assert result["rows"][0]["identical_numbers"] is None
     assert "same numbers" not in capsys.readouterr().out
 
