@@ -834,7 +834,8 @@ def largest_exponent_kernel(
         Every trader's entries in the map, ``alpha_i a_r,i`` on ``r_n`` and ``alpha_i a_lag,i``
         on ``r_{n - theta_i}`` (:attr:`market.population.Population.tangent_weights`).
     lag : ndarray of int64
-        Lag of every trader, 0 for a trader that does not look back (its ``w_lag`` is unused).
+        Lag of every trader, 0 for a trader that does not look back, whose ``w_lag`` must then
+        be 0.0 (its term ``w_lag,i r_n`` is added as +-0.0, which changes no sum).
 
     Notes
     -----
@@ -939,20 +940,24 @@ def largest_exponent_kernel(
         neg = 0.0
         lagged = 0.0
         for j in range(k):
-            i = rows[first + j]
-            # Choices between computed values, not branches: value investors and trend
-            # followers come in random order, so a branch on the sign or the lag is
-            # mispredicted. A sum the test fails for keeps its value, as the branch left it
-            # (0.59 against 0.62 s for 5 x 10^5 steps of the paper's critical market,
-            # 2026-12-18).
+            # Unsigned indices: numba adds, for every signed index, code that wraps a
+            # negative one around, and these are never negative.
+            i = nb.uint64(rows[nb.uint64(first + j)])
+            # No branch on the trader: its terms are added whatever its sign and its lag,
+            # a term that does not apply being +0.0 (w > 0 fails) or w_lag,i * r_n with
+            # w_lag,i = 0.0 (lag 0, see above). Adding +-0.0 leaves a sum as it is unless
+            # the sum is -0.0, which these never are (each starts at +0.0, and a sum of
+            # floats is -0.0 only if both terms are), so the results are those of skipping
+            # the term, to the bit. The branch on the lag and the wrap-around code took 2.8
+            # instead of 2.0 ns per active trader on replayed steps of the paper's critical
+            # market (10^4 traders, p = 0.01, 5 x 10^5 steps, medians of 5, 2026-12-18).
             w = w_r[i]
-            pos = pos + w if w > 0.0 else pos
-            neg = neg - w if w < 0.0 else neg
-            theta = lag[i]
-            idx = head - theta
+            pos += w if w > 0.0 else 0.0
+            neg -= w if w < 0.0 else 0.0
+            idx = head - lag[i]
             if idx < 0:
                 idx += d
-            lagged = lagged + w_lag[i] * buf[idx] if theta != 0 else lagged
+            lagged += w_lag[i] * buf[nb.uint64(idx)]
         new = (pos - neg) * buf[head] + lagged
         head += 1
         if head == d:

@@ -174,9 +174,12 @@ def _population(obj) -> Population:
 
 def _tangent_arrays(pop: Population):
     """What the kernels read of each trader: its weights on ``r_n`` and on its lagged return,
-    and its lag (0 for a trader that does not look back)."""
+    and its lag (0, with a weight of exactly 0.0 on the lagged return, for a trader that does
+    not look back: the kernel adds that term without a branch)."""
     w_r, w_lag = pop.tangent_weights
-    lag = np.where(pop.coefficients[:, 2] != 0.0, pop.lag, 0)
+    looks_back = pop.coefficients[:, 2] != 0.0
+    lag = np.where(looks_back, pop.lag, 0)
+    w_lag = np.where(looks_back, w_lag, 0.0)
     return (np.ascontiguousarray(w_r, dtype=np.float64),
             np.ascontiguousarray(w_lag, dtype=np.float64),
             np.ascontiguousarray(lag, dtype=np.int64))
