@@ -46,6 +46,10 @@ from dataclasses import dataclass, field, replace
 import numba
 import numpy as np
 import scipy.fft
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .common import as_generator, jsonable, ols_line, real_series
 from .results import Result, new_axes
@@ -803,10 +807,7 @@ def _compensated_cumsum(y, out, shift=0.0):
 _BLOCK = 2048
 
 #: Independent stretches of the series summed side by side, one SIMD lane each (8 doubles of
-#: a row are one cache line). Measured on this project's 2-core AMD EPYC (AVX2), median of 5
-#: block-bootstrap fits of 10 replicates on 3e6 points, 14 window lengths up to 3e4: 8 lanes
-#: 0.40 s, 16 lanes 0.41 s, the scalar loop alone 0.47 s (the lanes' rows come from L3, the
-#: scalar loop's from L2: more lanes, more memory traffic).
+#: a row are one cache line; :func:`_lane_pair_sums` holds them in two 4-wide vectors).
 _LANES = 8
 
 
@@ -819,40 +820,72 @@ def _lane_layout(prefix, span, rows, out):
             out[u, i] = prefix[i * span + u]
 
 
+@intrinsic
+def _lane_pair_sums(typingctx, flat, r0, h0, count):
+    """``(a_0 .. a_7, q_0 .. q_7)``: for each lane ``i``, from 0.0 and over the rows
+    ``u = 0, 1, ..., count - 1`` in order (``count`` a multiple of 4), ``a_i += w`` and
+    ``q_i += w * w`` with ``w = flat[(h0 + u) * 8 + i] - flat[(r0 + u) * 8 + i]``.
+
+    The loop of :func:`_lane_block_sums` written in LLVM IR on 4-wide vectors of doubles:
+    each lane gets the same subtractions, multiplications and additions, in the same order,
+    as the scalar loop (no fused multiply-add, no reassociation), so the sums are the same to
+    the bit. numba leaves LLVM's SLP vectoriser off, and its loop vectoriser does not take
+    the lane loop, which therefore ran scalar: 24 instead of 9 ms for a block-bootstrap
+    replicate's 14 window lengths on 3 x 10^6 points (medians of 3, 2026-12-18).
+    """
+    sig = types.UniTuple(types.float64, 2 * _LANES)(flat, r0, h0, count)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i64 = ir.IntType(64)
+        v4 = ir.VectorType(ir.DoubleType(), 4)
+        r0v, h0v, cnt = (context.cast(builder, v, t, types.int64)
+                         for v, t in zip(args[1:], signature.args[1:]))
+        # a of lanes 0-3 and 4-7, then q of lanes 0-3 and 4-7 (promoted to registers by LLVM).
+        acc = [cgutils.alloca_once_value(builder, ir.Constant(v4, [0.0] * 4))
+               for _ in range(4)]
+
+        def load(row, half):
+            ptr = builder.gep(ary.data, [builder.add(builder.mul(row, i64(_LANES)),
+                                                     i64(4 * half))])
+            ptr = builder.bitcast(ptr, v4.as_pointer())
+            if getattr(ptr.type, "is_opaque", False):
+                return builder.load(ptr, align=8, typ=v4)
+            return builder.load(ptr, align=8)
+
+        with cgutils.for_range_slice(builder, i64(0), cnt, i64(4), intp=i64) as (u, _):
+            for m in range(4):
+                row_r = builder.add(builder.add(r0v, u), i64(m))
+                row_h = builder.add(builder.add(h0v, u), i64(m))
+                for half in range(2):
+                    w = builder.fsub(load(row_h, half), load(row_r, half))
+                    builder.store(builder.fadd(builder.load(acc[half]), w), acc[half])
+                    builder.store(builder.fadd(builder.load(acc[2 + half]), builder.fmul(w, w)),
+                                  acc[2 + half])
+        values = []
+        for vec in acc:
+            x = builder.load(vec)
+            values += [builder.extract_element(x, i64(lane)) for lane in range(4)]
+        return context.make_tuple(builder, signature.return_type, values)
+
+    return sig, codegen
+
+
 @numba.njit(cache=True)
 def _lane_block_sums(lanes, taus, per, b1, b2):
     # Blocks 0 .. _LANES * per - 1 of _window_variances, summed as it sums them (one scalar
     # accumulator from 0.0, t in increasing order), with lane i holding blocks i * per ..
-    # i * per + per - 1: the _LANES accumulators are independent, so the inner loop runs on
-    # SIMD registers with no change in the order of any sum.
+    # i * per + per - 1: the _LANES accumulators are independent, so they run side by side
+    # on SIMD registers (_lane_pair_sums) with no change in the order of any sum.
     k = taus.size
-    a = np.empty(_LANES)
-    q = np.empty(_LANES)
+    flat = lanes.reshape(lanes.size)
     for blk in range(per):
         u0 = blk * _BLOCK
         for j in range(k):
-            d = taus[j]
-            a[:] = 0.0
-            q[:] = 0.0
-            for u in range(u0, u0 + _BLOCK, 4):
-                r0 = lanes[u]
-                r1 = lanes[u + 1]
-                r2 = lanes[u + 2]
-                r3 = lanes[u + 3]
-                h0 = lanes[u + d]
-                h1 = lanes[u + d + 1]
-                h2 = lanes[u + d + 2]
-                h3 = lanes[u + d + 3]
-                for i in range(_LANES):
-                    w0 = h0[i] - r0[i]
-                    w1 = h1[i] - r1[i]
-                    w2 = h2[i] - r2[i]
-                    w3 = h3[i] - r3[i]
-                    a[i] = (((a[i] + w0) + w1) + w2) + w3
-                    q[i] = (((q[i] + w0 * w0) + w1 * w1) + w2 * w2) + w3 * w3
+            sums = _lane_pair_sums(flat, u0, u0 + taus[j], _BLOCK)
             for i in range(_LANES):
-                b1[i * per + blk, j] = a[i]
-                b2[i * per + blk, j] = q[i]
+                b1[i * per + blk, j] = sums[i]
+                b2[i * per + blk, j] = sums[_LANES + i]
 
 
 def _lane_blocks(n1: int, tau_max: int) -> int:
