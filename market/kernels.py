@@ -143,12 +143,14 @@ def sample_stream(stream, cursor, members, bin_ptr, bin_rate, first, out):
         while True:
             if cursor == stream.size:
                 return k, -1
-            skip = stream[cursor] * c
+            # Unsigned indices: numba adds, for every signed index, code that wraps a
+            # negative one around, and these are never negative.
+            skip = stream[nb.uint64(cursor)] * c
             cursor += 1
             if skip >= hi - 1 - pos:
                 break
             pos += 1 + int(skip)
-            out[k] = base + (pos - lo) if base >= 0 else members[pos]
+            out[nb.uint64(k)] = base + (pos - lo) if base >= 0 else members[nb.uint64(pos)]
             k += 1
     return k, cursor
 
