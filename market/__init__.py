@@ -29,6 +29,7 @@ from .sampler import ActivationSampler
 _LAZY = {
     "largest_lyapunov": "lyapunov",
     "capital_curve": "lyapunov",
+    "activity_curve": "lyapunov",
     "lyapunov_spectrum": "lyapunov",
     "critical_capital": "lyapunov",
     "critical_activity": "lyapunov",

@@ -58,6 +58,8 @@ Functions
 :func:`capital_curve`
     :math:`\lambda_1` at several common capitals on common random numbers, the active sets
     drawn once.
+:func:`activity_curve`
+    The same at several common activities, the sampler's exponentials drawn once.
 :func:`lyapunov_spectrum`
     The leading ``k`` exponents by QR re-orthonormalisation (small dimensions).
 :func:`critical_capital`, :func:`critical_activity`
@@ -115,6 +117,7 @@ from .sampler import ALWAYS, ActivationSampler
 __all__ = [
     "largest_lyapunov",
     "capital_curve",
+    "activity_curve",
     "lyapunov_spectrum",
     "critical_capital",
     "critical_activity",
@@ -362,19 +365,67 @@ def capital_curve(
     list of LyapunovResult
         In the order of ``capitals``.
     """
+    return _curve(population, "capital", capitals, "finite numbers >= 0",
+                  lambda v: np.all(np.isfinite(v)) and np.all(v >= 0), steps, rng, transient,
+                  renormalize_every, batches, _Replay, replay_bytes)
+
+
+def activity_curve(
+    population,
+    activities,
+    steps: int = 10**6,
+    rng=None,
+    *,
+    transient: int | None = None,
+    renormalize_every: int | None = None,
+    batches: int | None = None,
+    replay_bytes: int | None = None,
+) -> list:
+    """:math:`\\lambda_1` at each common activity of ``activities``, on common random numbers.
+
+    Point ``j`` is ``largest_lyapunov(population with every activity = activities[j], steps,
+    numpy.random.default_rng(seed))`` to the bit, for one ``seed``: every point sees the same
+    initial vector and the same exponentials, from which the sampler draws the active sets (the
+    gaps scale with ``1 / -log(1 - p)``). The exponentials are drawn once and read by every
+    point, as in :func:`critical_activity` (and with its ``replay_bytes``); a point that would
+    need more than fit draws its own. The sibling of :func:`capital_curve`.
+
+    Parameters
+    ----------
+    population : Population or object with a ``.population``
+        The traders; their capitals, lags and coefficients are kept, their activities replaced.
+    activities : sequence of float
+        At least one activity in ``[0, 1]``.
+    steps, rng, transient, renormalize_every, batches, replay_bytes
+        As in :func:`capital_curve`.
+
+    Returns
+    -------
+    list of LyapunovResult
+        In the order of ``activities``.
+    """
+    return _curve(population, "activity", activities, "numbers in [0, 1]",
+                  lambda v: np.all(v >= 0) and np.all(v <= 1), steps, rng, transient,
+                  renormalize_every, batches, _Stream, replay_bytes)
+
+
+def _curve(population, field_name, given, expected, valid, steps, rng, transient,
+           renormalize_every, batches, keeper, replay_bytes) -> list:
+    """:func:`capital_curve` or :func:`activity_curve`: ``field_name`` of every trader set to
+    each value of ``given`` in turn, one common seed, ``keeper`` (:class:`_Replay` or
+    :class:`_Stream`) keeping what the points share."""
     pop = _population(population)
-    values = np.asarray(capitals, dtype=np.float64) if not isinstance(capitals, str) else None
-    if values is None or values.ndim != 1 or values.size == 0 or not (
-            np.all(np.isfinite(values)) and np.all(values >= 0)):
-        raise ValueError(f"capitals: expected a non-empty sequence of finite numbers >= 0, "
-                         f"got {capitals!r}")
+    name = "capitals" if field_name == "capital" else "activities"
+    values = np.asarray(given, dtype=np.float64) if not isinstance(given, str) else None
+    if values is None or values.ndim != 1 or values.size == 0 or not valid(values):
+        raise ValueError(f"{name}: expected a non-empty sequence of {expected}, got {given!r}")
     if isinstance(rng, np.random.Generator):
         rng = int(rng.integers(np.iinfo(np.int64).max))
     _, seed = _generator(rng)
-    replay = _Replay(None if replay_bytes is None
-                     else check_integer("replay_bytes", replay_bytes, 0))
-    return [_largest(replace(pop, capital=np.full(pop.n, c)), steps, seed, transient,
-                     renormalize_every, batches, replay) for c in values]
+    kept = keeper(None if replay_bytes is None
+                  else check_integer("replay_bytes", replay_bytes, 0))
+    return [_largest(replace(pop, **{field_name: np.full(pop.n, x)}), steps, seed, transient,
+                     renormalize_every, batches, kept) for x in values]
 
 
 def lyapunov_spectrum(

@@ -17,7 +17,13 @@ import numpy as np
 import pandas as pd
 
 from market.io import write_frame
-from market.lyapunov import capital_curve, critical_activity, critical_capital, largest_lyapunov
+from market.lyapunov import (
+    activity_curve,
+    capital_curve,
+    critical_activity,
+    critical_capital,
+    largest_lyapunov,
+)
 from market.population import build_population
 
 from .common import (
@@ -101,6 +107,17 @@ def grid_capitals(nv: int, nt: int, lags: list, params: dict, caps: list, steps:
             for x, res in zip(caps, capital_curve(pop, caps, steps=steps, rng=seed))]
 
 
+def grid_activities(nv: int, nt: int, lags: list, params: dict, acts: list, steps: int,
+                    seed: int) -> list:
+    """The activity half of the grid in one task: :func:`grid_point` at every activity, to the
+    bit, with the common seed's exponentials drawn once (:func:`market.lyapunov.activity_curve`)."""
+    pop = build_population(nv, nt, lag=lags, liquidity=params["liquidity"],
+                           capital=params["capital"], activity=params["activity"])
+    return [{"vary": "activity", "value": float(x), "exponent": res.exponent,
+             "stderr": res.stderr}
+            for x, res in zip(acts, activity_curve(pop, acts, steps=steps, rng=seed))]
+
+
 def search(nv: int, nt: int, lags: list, params: dict, steps: int, rng, caps: tuple,
            acts: tuple):
     """``(c*, p*, error)`` for one lag draw: the zero crossings inside the brackets (a task)."""
@@ -140,26 +157,26 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
     draws = [lags_of(d) for d in range(lag_draws)]
     caps = np.linspace(0.5 * params["capital"], 1.5 * params["capital"], points)
     acts = np.linspace(0.5 * params["activity"], min(1.0, 1.5 * params["activity"]), points)
-    progress = bar(1 + points + lag_draws, quiet, "lyapunov", unit="task")
+    progress = bar(2 + lag_draws, quiet, "lyapunov", unit="task")
     # Common random numbers along the grid: the same seed at every point. Along capital the
-    # active sets are then the same, and one task draws them once for every capital.
+    # active sets are then the same, and along activity the exponentials they are drawn
+    # from: one task for each half draws them once for all its points.
     grid_seed = int(np.random.default_rng(draw_seeds[0]).integers(2**63 - 1))
     tasks = [(grid_capitals, (nv, nt, draws[0], params, [float(x) for x in caps], steps,
-                              grid_seed))]
-    tasks += [(grid_point, (nv, nt, draws[0], params, "activity", float(x), steps, grid_seed))
-              for x in acts]
+                              grid_seed)),
+             (grid_activities, (nv, nt, draws[0], params, [float(x) for x in acts], steps,
+                                grid_seed))]
     tasks += [(search, (nv, nt, draws[d], params, steps,
                         np.random.default_rng(draw_seeds[d].spawn(1)[0]),
                         (float(caps[0]), float(caps[-1])), (float(acts[0]), float(acts[-1]))))
               for d in range(lag_draws)]
-    # The searches (several seconds each) ahead of the grid's short tasks: on a shared
-    # cluster the scenario then ends with short tasks, not with a search started late.
-    done = map_tasks(executor, _call, tasks, progress,
-                     priority=[1] + [0] * points + [3] * lag_draws)
+    # The searches (several seconds each) ahead of the grid's shorter tasks: on a shared
+    # cluster the scenario then ends with shorter tasks, not with a search started late.
+    done = map_tasks(executor, _call, tasks, progress, priority=[1, 1] + [3] * lag_draws)
     if progress is not None:
         progress.close()
-    rows = done[0] + done[1: 1 + points]
-    found = done[1 + points:]
+    rows = done[0] + done[1]
+    found = done[2:]
     draws_ok = [d for d, (_, _, err) in enumerate(found) if err is None]
     found_c = [found[d][0] for d in draws_ok]
     found_p = [found[d][1] for d in draws_ok]

@@ -854,6 +854,39 @@ def test_capital_curve_is_largest_lyapunov_at_each_capital_on_one_seed():
             capital_curve(base, bad, 1000, rng=1)
 
 
+def test_activity_curve_is_largest_lyapunov_at_each_activity_on_one_seed(monkeypatch):
+    import market.lyapunov as lyap
+    from market.lyapunov import activity_curve
+
+    base = _mixed(0.2)
+    acts = [0.3, 0.1, 0.0, 0.45, 1.0]
+    streamed = []
+    real = lyap._Stream.plan
+
+    def spy(self, *args):
+        plan = real(self, *args)
+        streamed.append(plan[0] == lyap.STREAM)
+        return plan
+
+    monkeypatch.setattr(lyap._Stream, "plan", spy)
+    curve = activity_curve(base, acts, 4000, rng=11)
+    # The sampled activities read the kept exponentials; p = 0 and p = 1 draw nothing.
+    assert streamed == [True, True, False, True, False]
+    for p, res in zip(acts, curve):
+        _same(res, largest_lyapunov(_mixed(0.2, activity=p), 4000, rng=11))
+        assert res.seed == 11
+    assert curve[2].exponent == -math.inf  # nobody ever active: nothing moves
+    assert [r.exponent for r in activity_curve(base, acts, 4000, rng=11, replay_bytes=0)] \
+        == [r.exponent for r in curve]
+    g = np.random.default_rng(3)
+    seed = int(np.random.default_rng(3).integers(np.iinfo(np.int64).max))
+    _same(activity_curve(base, [0.25], 4000, rng=g)[0],
+          largest_lyapunov(_mixed(0.2, activity=0.25), 4000, rng=seed))
+    for bad in ([], [0.1, -0.1], [1.5], [np.nan], "0.1", [[0.1]]):
+        with pytest.raises(ValueError, match="activities"):
+            activity_curve(base, bad, 1000, rng=1)
+
+
 
 def test_streamed_exponentials_give_the_sampled_result_to_the_bit(monkeypatch, kernel_modes):
     import market.kernels as kernels
