@@ -7,6 +7,9 @@ On ``n`` Student-t(3) returns (fat tails with index 3, as the paper's critical r
   (figure 3), target 2 s;
 - ``analysis.correlations.cumulative_variance`` on its 30 default window lengths (figure 4),
   target 2 s;
+- the fit of ``delta_1`` from ``tau = 1000`` to ``min(10^5, n / 100)`` with
+  :data:`BOOTSTRAP_REPLICATES` block-bootstrap replicates (the critical scenario's long-range
+  fit, which draws 100), no target;
 - ``analysis.lyapunov.largest_lyapunov`` on the paper's critical population (``N_v = N_tf =
   5000``, ``c = 0.08``, ``p = 0.01``, lags uniform on 1..100, ``lambda = 1``) over ``n / 10``
   steps (10^6 by default), target 2 s once compiled;
@@ -35,6 +38,8 @@ import statistics
 import sys
 import time
 
+import numpy as np
+
 #: Target wall time of one call (median), at the default sizes.
 TARGETS = {
     "alternative_hill": 5.0,
@@ -48,6 +53,9 @@ DEFAULT_N, DEFAULT_LYAPUNOV_STEPS = 10**7, 10**6
 
 #: Largest lag of the autocorrelations timed.
 ACF_LAGS = 1000
+
+#: Replicates of the timed block-bootstrap fit.
+BOOTSTRAP_REPLICATES = 10
 
 
 def _measure(name: str, size: int, target: float | None, call, repeats: int,
@@ -134,6 +142,19 @@ def run(n: int = 10**7, repeats: int = 3, seed: int = 0, *, lyapunov_steps: int 
     rows.append(_measure(f"cumulative_variance, {taus.size} taus up to {int(taus[-1])}", n,
                          TARGETS["cumulative_variance"],
                          lambda: cumulative_variance(r, 1.0, taus), repeats))
+
+    # The critical scenario's long-range fit: window lengths up to 10^5, fitted from 1000 on,
+    # with a block bootstrap (the scenario draws 100 replicates; each costs about as much as
+    # the window variances themselves).
+    long_taus = np.unique(np.round(np.logspace(0, 5, 50)).astype(np.int64))
+    long_taus = long_taus[long_taus <= max(2000, n // 100)]
+    delta = cumulative_variance(r, 1.0, long_taus)
+    hi = int(long_taus[-1])
+    rows.append(_measure(
+        f"delta_1 fit, {BOOTSTRAP_REPLICATES} bootstrap replicates, tau 1000..{hi}", n, None,
+        # Blocks of n / 20, the longest the fit takes (its default, 10 tau_max, is capped there).
+        lambda: delta.fit(tau_range=(1000, hi), bootstrap=BOOTSTRAP_REPLICATES,
+                          block_length=n // 20, rng=seed), repeats))
 
     population = build_population(5000, 5000, capital=0.08, activity=0.01, lag=(1, 100),
                                   liquidity=1.0, rng=0)

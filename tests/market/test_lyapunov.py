@@ -593,6 +593,19 @@ def test_population_of_any_linear_market_carries_each_traders_coefficients():
     assert paper.is_paper and paper == build_population(2, 3, capital=0.1, activity=0.5, lag=2)
 
 
+def test_the_kernels_weight_on_the_lagged_return_is_zero_for_traders_that_do_not_look_back():
+    # largest_exponent_kernel adds every trader's lagged term without a branch: a trader of
+    # lag 0 must bring exactly +0.0 (a -0.0 or any other value would change a sum).
+    from market.lyapunov import _tangent_arrays
+
+    pop = mixed_linear_model().population
+    w_r, w_lag, lag = _tangent_arrays(pop)
+    flat = lag == 0
+    assert flat.sum() == 3 and (pop.coefficients[flat, 2] == 0).all()
+    assert w_lag[flat].tolist() == [0.0] * 3 and not np.signbit(w_lag[flat]).any()
+    assert (w_lag[~flat] != 0).all()
+
+
 @pytest.mark.parametrize("spectrum", [False, True])
 def test_any_linear_market_matches_the_dense_numpy_reference(spectrum):
     pop = mixed_linear_model().population

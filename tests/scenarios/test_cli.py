@@ -624,8 +624,8 @@ def test_paper_sent_to_a_file_shows_each_scenario_and_run(tmp_path, where):
     for name, runs in (("value-investors", 1), ("critical", 1 + TAIL_SEEDS),
                        ("always-active", 1), ("self-organisation", 4)):
         assert re.search(rf"^{name}: run {runs} of {runs} done, ", text, flags=re.M), name
-    # The capital half of the grid is one task; the 9 activity points and 3 searches, one each.
-    assert re.search(r"^lyapunov: task 13 of 13 done, ", text, flags=re.M)
+    # Each half of the grid is one task, and each of the 3 searches.
+    assert re.search(r"^lyapunov: task 5 of 5 done, ", text, flags=re.M)
 
 
 # ---------------------------------------------------------------------------- optional extras
