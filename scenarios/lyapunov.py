@@ -96,26 +96,20 @@ def grid_point(nv: int, nt: int, lags: list, params: dict, kind: str, x: float, 
     return {"vary": kind, "value": float(x), "exponent": res.exponent, "stderr": res.stderr}
 
 
-def grid_capitals(nv: int, nt: int, lags: list, params: dict, caps: list, steps: int,
-                  seed: int) -> list:
-    """The capital half of the grid in one task: :func:`grid_point` at every capital, to the
-    bit, with the common seed's active sets drawn once (:func:`market.lyapunov.capital_curve`)."""
-    pop = build_population(nv, nt, lag=lags, liquidity=params["liquidity"],
-                           capital=params["capital"], activity=params["activity"])
-    return [{"vary": "capital", "value": float(x), "exponent": res.exponent,
-             "stderr": res.stderr}
-            for x, res in zip(caps, capital_curve(pop, caps, steps=steps, rng=seed))]
+#: The curve that evaluates one half of the grid on common random numbers, by what it varies.
+_CURVES = {"capital": capital_curve, "activity": activity_curve}
 
 
-def grid_activities(nv: int, nt: int, lags: list, params: dict, acts: list, steps: int,
-                    seed: int) -> list:
-    """The activity half of the grid in one task: :func:`grid_point` at every activity, to the
-    bit, with the common seed's exponentials drawn once (:func:`market.lyapunov.activity_curve`)."""
+def grid_half(nv: int, nt: int, lags: list, params: dict, kind: str, values: list, steps: int,
+              seed: int) -> list:
+    """One half of the grid in one task: :func:`grid_point` at every value of ``kind``
+    (capital or activity), to the bit, with what the common seed's points share drawn once:
+    the active sets along capital (:func:`market.lyapunov.capital_curve`), the exponentials
+    they are drawn from along activity (:func:`market.lyapunov.activity_curve`)."""
     pop = build_population(nv, nt, lag=lags, liquidity=params["liquidity"],
                            capital=params["capital"], activity=params["activity"])
-    return [{"vary": "activity", "value": float(x), "exponent": res.exponent,
-             "stderr": res.stderr}
-            for x, res in zip(acts, activity_curve(pop, acts, steps=steps, rng=seed))]
+    return [{"vary": kind, "value": float(x), "exponent": res.exponent, "stderr": res.stderr}
+            for x, res in zip(values, _CURVES[kind](pop, values, steps=steps, rng=seed))]
 
 
 def search(nv: int, nt: int, lags: list, params: dict, steps: int, rng, caps: tuple,
@@ -162,10 +156,8 @@ def lyapunov(out=None, steps: int = 500_000, seed: int = 2004, points: int = 9,
     # active sets are then the same, and along activity the exponentials they are drawn
     # from: one task for each half draws them once for all its points.
     grid_seed = int(np.random.default_rng(draw_seeds[0]).integers(2**63 - 1))
-    tasks = [(grid_capitals, (nv, nt, draws[0], params, [float(x) for x in caps], steps,
-                              grid_seed)),
-             (grid_activities, (nv, nt, draws[0], params, [float(x) for x in acts], steps,
-                                grid_seed))]
+    tasks = [(grid_half, (nv, nt, draws[0], params, kind, [float(x) for x in values], steps,
+                          grid_seed)) for kind, values in (("capital", caps), ("activity", acts))]
     tasks += [(search, (nv, nt, draws[d], params, steps,
                         np.random.default_rng(draw_seeds[d].spawn(1)[0]),
                         (float(caps[0]), float(caps[-1])), (float(acts[0]), float(acts[-1]))))
