@@ -9,7 +9,7 @@ identical trader books and leave the generator in the same state, for any popula
 import numpy as np
 import pytest
 
-from agents import MarketMaker, Trader, ValueInvestor
+from agents import MarketMaker, NoiseTrader, Trader, TrendFollower, ValueInvestor
 from market import FarmerModel, MarketDivergence
 
 from ._util import assert_same_run, stingy_active_sets
@@ -82,6 +82,33 @@ def test_compiled_equals_agents_to_the_bit(case):
     assert np.abs(a.results()["ret"].to_numpy()).max() > 0  # something happened
     assert a.results()["active_value"].sum() + a.results()["active_trend"].sum() == sum(
         t.activations for t in a.traders)
+
+
+def _scattered_always_market(seed):
+    """A first bin of always-active traders of all three kinds on rows that are not
+    consecutive (each group of them followed by sampled trend followers)."""
+    model = FarmerModel.empty(value_noise=0.01, rng=seed, record_active=True)
+    for _ in range(6):
+        ValueInvestor.create_many(model, 3, capital=0.01, activity=1.0)
+        TrendFollower.create_many(model, 2, capital=0.01, activity=1.0, lag=3)
+        NoiseTrader.create_many(model, 2, capital=0.01, activity=1.0)
+        TrendFollower.create_many(model, 4, capital=0.01, activity=0.3, lag=[1, 2, 3, 4])
+    return model
+
+
+def test_kind_counts_of_always_active_traders_on_scattered_rows():
+    """The compiled engine tallies the kinds of an always-active bin that is not its direct
+    block in the order loop, with the sampled traders (``run_market``): the counts, as every
+    other column, equal the agent engine's."""
+    a, b = _scattered_always_market(9), _scattered_always_market(9)
+    sampler, _, first, *_ = b._sampling_plan()
+    assert sampler.bin_rate[0] == -1.0 and first[0] == -1  # always active, not consecutive
+    a.run(400, engine="agents")
+    b.run(400, engine="compiled")
+    assert_same_run(a, b)
+    counts = b.results()[["active_value", "active_trend", "active_other"]].to_numpy()
+    assert (counts[:, 0] == 18).all() and (counts[:, 2] == 12).all()
+    assert (counts[:, 1] > 12).all() and (counts[:, 1] < 36).all()
 
 
 def test_compiled_equals_agents_when_both_explode():
