@@ -325,7 +325,17 @@ def cmd_scenario(args) -> int:
         from .critical import TAIL_STEPS
 
         kwargs["tail_steps"] = min(kwargs["steps"], TAIL_STEPS)  # as `paper --steps` does
-    result = _scenario(args.scenario)(**kwargs)
+    if args.scenario == "paper" and kwargs["parallel"]:
+        # The cluster first, and its workers importing the package while this process does
+        # (scenarios.executor.warm_workers): about 0.7 s of the paper's wall time on 2 cores.
+        from .executor import dask_client, warm_workers
+
+        with dask_client(args.scheduler, args.workers) as client:
+            warming = warm_workers(client, "scenarios.paper")
+            result = _scenario(args.scenario)(**kwargs, client=client)
+            del warming
+    else:
+        result = _scenario(args.scenario)(**kwargs)
     if args.json:
         if args.scenario == "paper":
             _print_json({name: res.to_dict() for name, res in result.items()})

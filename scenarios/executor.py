@@ -30,12 +30,13 @@ live only as long as the ``with`` block.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import logging
 import os
 import signal
 import threading
 
-__all__ = ["dask_client", "default_workers", "LOCAL_CLUSTER_CONFIG"]
+__all__ = ["dask_client", "default_workers", "warm_workers", "LOCAL_CLUSTER_CONFIG"]
 
 #: Dask settings of the clusters :func:`dask_client` starts (see the module docstring). The
 #: workers' profiler feeds only the dashboard's profile page; the tick only detects a blocked
@@ -106,3 +107,22 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
     finally:
         local.close()
         cluster.close()
+
+
+def _import_modules(modules) -> None:
+    for name in modules:
+        importlib.import_module(name)
+
+
+def warm_workers(client, *modules) -> list:
+    """Have each worker of ``client`` import ``modules`` now, in a task pinned to it.
+
+    A worker otherwise imports what a task needs when its first task arrives. Started before
+    the caller's own imports, the workers' imports run while the caller's do: on
+    ``python run.py paper`` (2 cores) the first task could start at 3.6 instead of 4.3 s
+    (measured 2026-12-18). Returns the tasks' futures; the caller keeps them until it has
+    submitted its own tasks (a future dropped earlier may cancel its task).
+    """
+    workers = list(client.scheduler_info()["workers"])
+    return [client.submit(_import_modules, tuple(modules), pure=False, workers=[w],
+                          allow_other_workers=False) for w in workers]

@@ -37,7 +37,10 @@ def test_on_dask_each_task_carries_its_priority_and_queued_ones_start_in_its_ord
     import threading
 
     import dask
+    import distributed  # noqa: F401
 
+    # distributed puts its defaults in dask's configuration when it is first imported. Were
+    # that inside the `dask.config.set` below, leaving the block would remove them again.
     from scenarios.executor import dask_client
 
     def pending(dask_scheduler):
@@ -67,3 +70,24 @@ def test_on_dask_each_task_carries_its_priority_and_queued_ones_start_in_its_ord
     assert len(queued) >= 3, states
     by_start = [j for j, _ in sorted(done, key=lambda d: d[1]) if j in queued]
     assert by_start == sorted(queued, key=lambda j: -priorities[j])
+
+
+def _imported(name):
+    import sys
+
+    return name in sys.modules
+
+
+def test_warm_workers_has_every_worker_import_the_modules():
+    from scenarios.executor import dask_client, warm_workers
+
+    module = "xml.dom.minidom"  # imported by nothing in a Dask worker or in this package
+    with dask_client(workers=2) as client:
+        workers = sorted(client.scheduler_info()["workers"])
+        assert len(workers) == 2
+        assert not any(client.run(_imported, module).values())
+        futures = warm_workers(client, module)
+        assert len(futures) == 2
+        for future in futures:
+            assert future.result() is None
+        assert client.run(_imported, module) == {w: True for w in workers}
