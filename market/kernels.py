@@ -180,6 +180,13 @@ TALLY_SHIFT = np.uint64(32)
 TALLY_ONE_TREND = np.uint64(1) << TALLY_SHIFT
 TALLY_VALUE_MASK = TALLY_ONE_TREND - np.uint64(1)
 
+#: How many draws after its row's prefetch :func:`run_market` computes a sampled trader's
+#: order when it is given a depth (see there): enough draws to cover a trip to memory.
+PIPELINE_DEPTH = 64
+#: The smallest number of sampler members for which ``FarmerModel`` gives :func:`run_market`
+#: a depth: below it the book is in the cache, and the order loop of its own is as fast.
+PIPELINE_MIN_MEMBERS = 1 << 16
+
 # Status codes returned by run_market.
 DONE = 0
 DIVERGED_RET = 1
@@ -345,7 +352,7 @@ def settle_block(rec, base0, n_block, orders, done, last_step):
 
 @nb.njit(cache=True)
 def run_market(rng, plan, book, params, state, counters, steps, series, record, scratch,
-               capital):
+               capital, depth):
     """Compiled twin of ``FarmerModel._step`` repeated up to ``steps`` times.
 
     Restates, operation for operation, ``LinearTrader.order_rule``, ``MarketMaker.net`` and
@@ -356,6 +363,17 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
     draws, and ``plan.first[b] >= 0`` that its members are consecutive rows. ``book.rec`` is
     the trader book's row array: one 64-byte row per trader holds everything a step reads and
     writes for it, so an active trader costs one cache line.
+
+    ``depth`` None or an integer >= 1 (see :data:`PIPELINE_DEPTH`): with an integer, the
+    kernel computes each sampled trader's order inside the sampling loop, ``depth`` draws
+    after it prefetched the trader's row, instead of in a loop of its own once the active set
+    is drawn. The row has then arrived from memory, and its order is computed while the
+    generator draws the next ones. The orders and their sum are the same, in the same order:
+    this changes no value. It is for books much larger than the cache, and only for markets
+    without declared strategies (a rule may draw from ``rng``, which would then interleave
+    with the sampler's draws); the always-active block is then sampled as any bin. ``None``
+    and an integer are two types, so numba compiles (and caches) one kernel for each, each
+    without the other's code.
 
     ``state`` holds ``[price, value, ret, eta, xi, net_order, inventory]`` and ``counters``
     ``[steps done so far, entries of record.indices used]``; both are updated in place when
@@ -433,7 +451,10 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
     if n_bins > 0 and bin_rate[0] == ALWAYS:
         n_always = bin_ptr[1] - bin_ptr[0]
         base0 = plan.first[0]
-    n_direct = n_always if base0 >= 0 else 0
+    n_direct = n_always if base0 >= 0 and depth is None else 0
+    if depth is not None and (has_declared or depth < 1):
+        raise ValueError("run_market: depth needs a market without declared strategies and "
+                         "an integer >= 1")
     # The active traders of each kind are counted in one integer a step: each active trader
     # adds its strategy's `tally`, 1 for a value strategy and 2**32 for a trend strategy, so
     # that the low 32 bits count the first and the high bits the second. One addition and no
@@ -472,9 +493,16 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             break
         n = start + s  # steps done before this one
         step = n + 1
+        # a_r r_n + a_eta eta_n is the same for every trader of a strategy: computed once.
+        for t in range(n_strategies):
+            base_x[t] = coef[t, 0] * r + coef[t, 1] * eta
+        net = 0.0
+        vol = 0.0
+        counted = always_tally
         # Sampling first, into `active`: this loop is RNG-bound, and the order loop after it
         # has independent loads per trader, so the memory system can serve many at once.
         k = 0
+        j_next = n_direct  # with a depth: the next entry of `active` whose order is due
         for b in range(n_bins):
             lo = bin_ptr[b]
             hi = bin_ptr[b + 1]
@@ -483,7 +511,7 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             if c == ALWAYS:
                 # Indices cast to unsigned here and below: numba adds, for every signed
                 # index, code that wraps a negative one around, and these are never negative.
-                if b > 0 or base < 0:
+                if b > 0 or n_direct == 0:
                     for t in range(hi - lo):
                         active[nb.uint64(k + t)] = members[nb.uint64(lo + t)]
                 k += hi - lo
@@ -507,12 +535,24 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
                 prefetch_row(rec, i)
                 active[k] = i
                 k += 1
-        # a_r r_n + a_eta eta_n is the same for every trader of a strategy: computed once.
-        for t in range(n_strategies):
-            base_x[t] = coef[t, 0] * r + coef[t, 1] * eta
-        net = 0.0
-        vol = 0.0
-        counted = always_tally
+                if depth is not None and k - j_next > depth:
+                    # The order statement of the order loop below, for a linear strategy.
+                    j = nb.uint64(j_next)
+                    i = nb.uint64(active[j])
+                    sid = nb.uint64(int(rec[i, _STRATEGY]))
+                    c_i = rec[i, _CAPITAL]
+                    x = base_x[sid]
+                    a_lag = lag_coef[sid]
+                    if a_lag != 0.0:
+                        back = n - int(rec[i, _LAG])
+                        past = ret_s[back - 1] if back >= 1 else 0.0
+                        x += a_lag * past
+                    omega = 0.0 if c_i == 0.0 else c_i * x
+                    net += omega
+                    vol += abs(omega)
+                    counted += tally[sid]
+                    orders[j] = omega
+                    j_next += 1
         if has_declared:
             view = RuleMarket(n, price, value, r, eta, series.price, series.value, ret_s, rng)
         # The order statement twice, once for the consecutive always-active rows and once for
@@ -546,7 +586,7 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             net += omega
             vol += abs(omega)
             orders[u] = omega
-        for j in range(n_direct, k):
+        for j in range(j_next, k):
             i = nb.uint64(active[j])
             sid = nb.uint64(int(rec[i, _STRATEGY]))
             c_i = rec[i, _CAPITAL]

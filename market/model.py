@@ -805,6 +805,9 @@ class FarmerModel(mesa.Model):
                                          np.zeros(0, dtype=np.int64))
         ledger = self.capital_ledger
         run_market = market_kernel(book)
+        # A large book without declared strategies: orders computed inside the sampling loop.
+        depth = (kernels.PIPELINE_DEPTH if run_market is kernels.run_market
+                 and sampler.members.size >= kernels.PIPELINE_MIN_MEMBERS else None)
         # The first chunk is sized from a guess of the cost of a step; later ones from the
         # measured cost of the previous chunk.
         chunk = max(1, int(CHUNK_SECONDS / (2e-7 + 3e-8 * expected)))
@@ -822,7 +825,7 @@ class FarmerModel(mesa.Model):
                 try:
                     status = run_market(
                         self.rng, plan, kernels.book_arrays(book), params, state, counters,
-                        todo, series, record, (active, orders), ledger.arrays(book),
+                        todo, series, record, (active, orders), ledger.arrays(book), depth,
                     )
                 except Exception as exc:  # a compiled rule raised (see ModelStateLost)
                     self._state_lost = (

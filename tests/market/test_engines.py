@@ -294,3 +294,89 @@ def test_the_agent_engine_asks_a_market_maker_subclass_for_its_net_order():
     assert agents.results().equals(python.results())
     net = agents.results()["net_order"]
     assert (net != 0).any() and not net.equals(stock.results()["net_order"])
+
+
+# ------------------------------------------------------------------ the pipelined kernel
+# run_market given a depth (market.kernels.PIPELINE_DEPTH) computes each sampled trader's
+# order inside the sampling loop; FarmerModel gives it one for books of at least
+# PIPELINE_MIN_MEMBERS sampler members without declared strategies. Lowering that bound to 1
+# runs every market below through it; a depth of 1 or 3 (the model reads PIPELINE_DEPTH at
+# each run) has these small active sets computed mostly inside the sampling loop.
+
+
+@pytest.mark.parametrize("depth", [1, 3])
+@pytest.mark.parametrize("case", list(CASES))
+def test_pipelined_kernel_equals_agents_to_the_bit(case, depth, monkeypatch):
+    from market import kernels
+
+    monkeypatch.setattr(kernels, "PIPELINE_MIN_MEMBERS", 1)
+    monkeypatch.setattr(kernels, "PIPELINE_DEPTH", depth)
+    a, b = pair(CASES[case])
+    assert run_catching(a, 2500, "agents") is None
+    assert run_catching(b, 2500, "compiled") is None
+    assert_same_run(a, b)
+
+
+def test_pipelined_kernel_equals_agents_when_both_explode(monkeypatch):
+    from market import kernels
+
+    monkeypatch.setattr(kernels, "PIPELINE_MIN_MEMBERS", 1)
+    monkeypatch.setattr(kernels, "PIPELINE_DEPTH", 2)
+    kwargs = dict(value_investors=30, trend_followers=30, capital=0.2, activity=0.5,
+                  lag=(1, 5))
+    a, b = pair(kwargs, seed=5)
+    da = run_catching(a, 3000, "agents")
+    assert da is not None and da == run_catching(b, 3000, "compiled")
+    assert_same_run(a, b)
+
+
+def _depths_given(monkeypatch, model, steps=20):
+    """The depths FarmerModel passes to run_market over ``model.run(steps)``."""
+    from market import kernels
+
+    real, seen = kernels.run_market, []
+
+    def spy(*args):
+        seen.append(args[-1])
+        return real(*args)
+
+    spy.py_func = real.py_func  # market.rules generates declared kernels from its source
+    monkeypatch.setattr(kernels, "run_market", spy)
+    model.run(steps, engine="compiled", progress=False)
+    return seen
+
+
+def test_the_model_gives_a_depth_to_large_books_without_declared_strategies(monkeypatch):
+    from market import kernels
+
+    small = FarmerModel(50, 50, capital=0.01, activity=0.05, rng=1)
+    assert set(_depths_given(monkeypatch, small)) == {None}
+    half = kernels.PIPELINE_MIN_MEMBERS // 2
+    large = FarmerModel(half, half, capital=1e-5, activity=1e-3, rng=1)
+    assert set(_depths_given(monkeypatch, large)) == {kernels.PIPELINE_DEPTH}
+
+
+def test_declared_strategies_never_get_a_depth(monkeypatch):
+    from market import kernels
+
+    from .test_declared import mixed
+
+    monkeypatch.setattr(kernels, "PIPELINE_MIN_MEMBERS", 1)
+    model = mixed(3)
+    # Their kernel is generated (market.rules), so the spy on kernels.run_market sees nothing.
+    assert _depths_given(monkeypatch, model) == []
+    assert model.steps == 20
+
+
+def test_a_depth_with_declared_strategies_is_refused_by_the_kernel(monkeypatch):
+    import market.model as model_module
+    from market import ModelStateLost, rules
+
+    from .test_declared import mixed
+
+    monkeypatch.setattr(model_module, "market_kernel",
+                        lambda book: lambda *args: rules.market_kernel(book)(*args[:-1], 64))
+    with pytest.raises(ModelStateLost) as err:
+        mixed(3).run(5, engine="compiled", progress=False)
+    assert isinstance(err.value.__cause__, ValueError)
+    assert "depth needs a market without declared strategies" in str(err.value.__cause__)
