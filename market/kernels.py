@@ -536,7 +536,10 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
                 active[k] = i
                 k += 1
                 if depth is not None and k - j_next > depth:
-                    # The order statement of the order loop below, for a linear strategy.
+                    # The order statement of the order loop below, for a linear strategy,
+                    # written out again: as one inline="always" function called from both
+                    # places it made the kernel 1.75x slower at 10^4 traders (in-process,
+                    # medians of 7, 2026-12-18).
                     j = nb.uint64(j_next)
                     i = nb.uint64(active[j])
                     sid = nb.uint64(int(rec[i, _STRATEGY]))
