@@ -118,10 +118,12 @@ def warm_workers(client, *modules) -> list:
     """Have each worker of ``client`` import ``modules`` now, in a task pinned to it.
 
     A worker otherwise imports what a task needs when its first task arrives. Started before
-    the caller's own imports, the workers' imports run while the caller's do: on
-    ``python run.py paper`` (2 cores) the first task could start at 3.6 instead of 4.3 s
-    (measured 2026-12-18). Returns the tasks' futures; the caller keeps them until it has
-    submitted its own tasks (a future dropped earlier may cancel its task).
+    the caller's own imports, the workers' imports run while the caller's do. On this
+    project's 2-core machine, a script that starts a local cluster of 2 workers and imports
+    ``scenarios.paper`` had it imported everywhere 3.6 s after its start this way, and 4.3 s
+    after with the driver's import first and the workers' on their first task (2026-12-18).
+    Returns the tasks' futures; the caller keeps them until it has submitted its own tasks (a
+    future dropped earlier may cancel its task).
     """
     workers = list(client.scheduler_info()["workers"])
     return [client.submit(_import_modules, tuple(modules), pure=False, workers=[w],
