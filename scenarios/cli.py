@@ -328,8 +328,12 @@ def cmd_scenario(args) -> int:
     if args.scenario == "paper" and kwargs["parallel"]:
         # The cluster first, and its workers importing the package while this process does
         # (scenarios.executor.warm_workers): about 0.7 s of the paper's wall time on 2 cores.
+        # The sizes are checked before it starts, as scenarios.paper.paper checks them.
         from .executor import dask_client, warm_workers
+        from .sizes import check_sizes
 
+        check_sizes(kwargs.get("steps"), kwargs.get("seeds"), min_steps=max(
+            source_constant(module, "MIN_STEPS") for module in PAPER_MIN_STEPS_FROM))
         with dask_client(args.scheduler, args.workers) as client:
             warming = warm_workers(client, "scenarios.paper")
             result = _scenario(args.scenario)(**kwargs, client=client)
@@ -586,6 +590,11 @@ def source_defaults(module: str, function: str) -> dict:
                     continue
             return out
     raise LookupError(f"scenarios.{module} has no function {function}")
+
+
+#: The scenarios whose ``MIN_STEPS`` bound ``paper --steps`` (``scenarios.paper.paper``
+#: checks the same ones; ``tests/scenarios/test_cli.py`` holds the two lists equal).
+PAPER_MIN_STEPS_FROM = ("value_investors", "critical", "always_active")
 
 
 def source_constant(module: str, name: str):

@@ -21,6 +21,8 @@ from market import FarmerModel, MarketDivergence
 from market.io import atomic_write, versions, write_json
 from market.model import progress_bar
 
+from .sizes import check_sizes  # noqa: F401  (here for the scenarios that import it from here)
+
 __all__ = ["ScenarioResult", "save_figure", "pyplot", "check_sizes", "run_model", "bar",
            "Timer", "mean_and_stderr", "fmt", "spawn", "map_tasks", "FIGURE_LOCK", "LineProgress",
            "elapsed_text", "progress_line"]
@@ -100,15 +102,6 @@ def save_figure(fig, path: Path) -> str:
         fig.savefig(handle, format="png", dpi=120, bbox_inches="tight")
     pyplot().close(fig)
     return path.name
-
-
-def check_sizes(steps=None, seeds=None, *, min_steps: int = 1) -> None:
-    """``steps >= min_steps`` and ``seeds >= 1``, or a ValueError naming the flag."""
-    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
-                              or steps < min_steps):
-        raise ValueError(f"steps: expected an integer >= {min_steps}, got {steps!r}")
-    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
-        raise ValueError(f"seeds: expected an integer >= 1, got {seeds!r}")
 
 
 def run_model(params: dict, steps: int, seed, progress: bool = False):

@@ -125,6 +125,7 @@ def warm_workers(client, *modules) -> list:
     Returns the tasks' futures; the caller keeps them until it has submitted its own tasks (a
     future dropped earlier may cancel its task).
     """
-    workers = list(client.scheduler_info()["workers"])
+    # Every worker: some releases of distributed list only the first 5 in scheduler_info().
+    workers = list(client.nthreads())
     return [client.submit(_import_modules, tuple(modules), pure=False, workers=[w],
                           allow_other_workers=False) for w in workers]

@@ -9,7 +9,14 @@ identical trader books and leave the generator in the same state, for any popula
 import numpy as np
 import pytest
 
-from agents import MarketMaker, NoiseTrader, Trader, TrendFollower, ValueInvestor
+from agents import (
+    Contrarian,
+    MarketMaker,
+    NoiseTrader,
+    Trader,
+    TrendFollower,
+    ValueInvestor,
+)
 from market import FarmerModel, MarketDivergence
 
 from ._util import assert_same_run, stingy_active_sets
@@ -84,23 +91,36 @@ def test_compiled_equals_agents_to_the_bit(case):
         t.activations for t in a.traders)
 
 
-def _scattered_always_market(seed):
+def _scattered_always_market(seed, other):
     """A first bin of always-active traders of all three kinds on rows that are not
-    consecutive (each group of them followed by sampled trend followers)."""
-    model = FarmerModel.empty(value_noise=0.01, rng=seed, record_active=True)
+    consecutive (each group of them followed by sampled trend followers); ``other`` is the
+    class of the third kind."""
+    model = FarmerModel.empty(value_noise=0.01, price_noise=0.01, rng=seed, record_active=True)
     for _ in range(6):
         ValueInvestor.create_many(model, 3, capital=0.01, activity=1.0)
         TrendFollower.create_many(model, 2, capital=0.01, activity=1.0, lag=3)
-        NoiseTrader.create_many(model, 2, capital=0.01, activity=1.0)
+        other.create_many(model, 2, capital=0.01, activity=1.0,
+                          **({"lag": 2} if other is Contrarian else {}))
         TrendFollower.create_many(model, 4, capital=0.01, activity=0.3, lag=[1, 2, 3, 4])
     return model
 
 
-def test_kind_counts_of_always_active_traders_on_scattered_rows():
+@pytest.mark.parametrize("other, pipelined", [(Contrarian, False), (Contrarian, True),
+                                              (NoiseTrader, False)],
+                         ids=["linear", "linear-pipelined", "declared"])
+def test_kind_counts_of_always_active_traders_on_scattered_rows(other, pipelined,
+                                                                monkeypatch):
     """The compiled engine tallies the kinds of an always-active bin that is not its direct
-    block in the order loop, with the sampled traders (``run_market``): the counts, as every
-    other column, equal the agent engine's."""
-    a, b = _scattered_always_market(9), _scattered_always_market(9)
+    block in the order loop, with the sampled traders: in ``kernels.run_market`` (a
+    contrarian, a linear strategy of a third kind), in its pipelined kernel, and in a kernel
+    generated for a declared strategy (a noise trader). The counts, as every other column,
+    equal the agent engine's."""
+    from market import kernels
+
+    if pipelined:
+        monkeypatch.setattr(kernels, "PIPELINE_MIN_MEMBERS", 1)
+        monkeypatch.setattr(kernels, "PIPELINE_DEPTH", 2)
+    a, b = _scattered_always_market(9, other), _scattered_always_market(9, other)
     sampler, _, first, *_ = b._sampling_plan()
     assert sampler.bin_rate[0] == -1.0 and first[0] == -1  # always active, not consecutive
     a.run(400, engine="agents")

@@ -203,6 +203,36 @@ BAD_OTHER = [
      for job in ("paper", "value-investors", "critical", "always-active", "lyapunov")]
 
 
+@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--steps", "5"],
+                                  ["--steps", "5", "--scheduler", "tcp://127.0.0.1:1"]])
+def test_paper_refuses_bad_sizes_before_it_starts_a_cluster(capsys, tmp_path, monkeypatch,
+                                                            argv):
+    import scenarios.executor
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started")
+
+    monkeypatch.setattr(scenarios.executor, "dask_client", no_cluster)
+    code, out, err = call(capsys, "paper", *argv, "--out", str(tmp_path / "out"))
+    assert code == 2 and out == ""
+    assert_one_line_error(err)
+    assert ("--seeds: expected an integer >= 1" if "--seeds" in argv
+            else "--steps: expected an integer >= 10000") in err
+
+
+def test_the_command_line_bounds_paper_steps_by_the_scenarios_paper_checks():
+    import inspect
+
+    from scenarios import paper
+
+    text = inspect.getsource(paper.paper)
+    used = re.search(r"min_steps=max\(([^)]*)\)", text).group(1)
+    aliases = {alias: module for module, alias in re.findall(
+        r"from \.(\w+) import MIN_STEPS as (\w+)", inspect.getsource(paper))}
+    assert sorted(aliases[name.strip()] for name in used.split(",")) == sorted(
+        run.PAPER_MIN_STEPS_FROM)
+
+
 @pytest.mark.parametrize("argv, word", BAD_OTHER,
                          ids=[" ".join(a) or "<none>" for a, _ in BAD_OTHER])
 def test_bad_job_argument_exits_2(capsys, tmp_path, argv, word):
