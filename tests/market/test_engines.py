@@ -369,11 +369,30 @@ def _depths_given(monkeypatch, model, steps=20):
 def test_the_model_gives_a_depth_to_large_books_without_declared_strategies(monkeypatch):
     from market import kernels
 
+    dispatcher = kernels.run_market  # before _depths_given puts its spy there
     small = FarmerModel(50, 50, capital=0.01, activity=0.05, rng=1)
     assert set(_depths_given(monkeypatch, small)) == {None}
     half = kernels.PIPELINE_MIN_MEMBERS // 2
     large = FarmerModel(half, half, capital=1e-5, activity=1e-3, rng=1)
     assert set(_depths_given(monkeypatch, large)) == {kernels.PIPELINE_DEPTH}
+    # None and an integer are two types: numba has one kernel for each (run_market's
+    # docstring), not one kernel that tests the depth at run time.
+    from numba import types
+
+    last = {type(sig[-1]) for sig in dispatcher.signatures}
+    assert types.NoneType in last and types.Integer in last
+
+
+def test_a_depth_below_1_is_refused_by_the_kernel(monkeypatch):
+    from market import ModelStateLost, kernels
+
+    monkeypatch.setattr(kernels, "PIPELINE_MIN_MEMBERS", 1)
+    monkeypatch.setattr(kernels, "PIPELINE_DEPTH", 0)
+    with pytest.raises(ModelStateLost) as err:
+        FarmerModel(20, 20, capital=0.01, activity=0.1, rng=1).run(
+            5, engine="compiled", progress=False)
+    assert isinstance(err.value.__cause__, ValueError)
+    assert "an integer >= 1" in str(err.value.__cause__)
 
 
 def test_declared_strategies_never_get_a_depth(monkeypatch):

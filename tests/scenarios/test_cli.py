@@ -220,6 +220,30 @@ def test_paper_refuses_bad_sizes_before_it_starts_a_cluster(capsys, tmp_path, mo
             else "--steps: expected an integer >= 10000") in err
 
 
+def test_paper_warms_its_cluster_before_it_imports_the_scenarios(capsys, tmp_path,
+                                                                 monkeypatch):
+    """``run.py paper`` starts the cluster and has its workers import ``scenarios.paper``
+    (``warm_workers``) before it imports the scenarios itself, then runs on that cluster."""
+    import scenarios.executor
+
+    calls = []
+    real = scenarios.executor.warm_workers
+
+    def warm(client, *modules):
+        calls.append(("warm", modules))
+        return real(client, *modules)
+
+    def scenario(name):
+        calls.append(("import", name))
+        return lambda **kwargs: calls.append(("run", kwargs["client"] is not None)) or {}
+
+    monkeypatch.setattr(scenarios.executor, "warm_workers", warm)
+    monkeypatch.setattr(run, "_scenario", scenario)
+    code, out, err = call(capsys, "paper", "--workers", "1", "--out", str(tmp_path / "out"))
+    assert code == 0, err
+    assert calls == [("warm", ("scenarios.paper",)), ("import", "paper"), ("run", True)]
+
+
 def test_the_command_line_bounds_paper_steps_by_the_scenarios_paper_checks():
     import inspect
 
