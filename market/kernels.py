@@ -186,6 +186,13 @@ PIPELINE_DEPTH = 64
 #: The smallest number of sampler members for which ``FarmerModel`` gives :func:`run_market`
 #: a depth: below it the book is in the cache, and the order loop of its own is as fast.
 PIPELINE_MIN_MEMBERS = 1 << 16
+#: With a depth, the fills of a step with at least this many sampled traders prefetch the row
+#: :data:`FILL_PREFETCH_AHEAD` fills ahead: 8192 rows are 512 KB, this development machine's
+#: L2 cache per core, beyond which the rows read in the order loop are no longer all there
+#: when the fills come back to them.
+FILL_PREFETCH_ROWS = 8192
+#: How many fills ahead the fills of a large step prefetch (see :data:`FILL_PREFETCH_ROWS`).
+FILL_PREFETCH_AHEAD = 32
 
 # Status codes returned by run_market.
 DONE = 0
@@ -622,9 +629,23 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
         # Fills in reverse order (each writes its own row only, so the order changes no
         # value): the rows the order loop read last are still in the cache, and the next
         # order loop starts with the rows filled last. The always-active block's are pending.
-        for t in range(k - n_direct):
-            j = k - 1 - t
-            book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
+        n_fill = k - n_direct
+        if depth is not None and n_fill >= FILL_PREFETCH_ROWS:
+            # Sparse rows of a large book, more of them than the L2 cache holds: prefetched
+            # FILL_PREFETCH_AHEAD fills ahead, 0.934x the time of a step at 10^6 traders
+            # (10^4 fills a step; in-process, medians of 15, 2026-12-18), but 1.016x with
+            # 2,000 fills and 1.007x with 5,000 (medians of 11). Not without a depth: on a
+            # dense active set (10^4 of 2 x 10^4 rows), which the hardware prefetches
+            # itself, 1.05x.
+            for t in range(n_fill):
+                j = k - 1 - t
+                if t + FILL_PREFETCH_AHEAD < n_fill:
+                    prefetch_row(rec, active[j - FILL_PREFETCH_AHEAD])
+                book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
+        else:
+            for t in range(n_fill):
+                j = k - 1 - t
+                book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
         pending = True
         capital.maker[0] += net * price
         series.price[n] = price

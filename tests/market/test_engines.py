@@ -350,6 +350,26 @@ def test_pipelined_kernel_equals_agents_when_both_explode(monkeypatch):
     assert_same_run(a, b)
 
 
+@pytest.mark.parametrize("activity", [0.41, 0.6])
+def test_pipelined_kernel_with_prefetched_fills_equals_agents_to_the_bit(activity, monkeypatch):
+    """Steps with at least FILL_PREFETCH_ROWS sampled traders take the fill loop that
+    prefetches (a compiled constant, so the market is that large): at activity 0.41 the
+    steps fall on both sides of it, at 0.6 all above."""
+    from market import kernels
+
+    monkeypatch.setattr(kernels, "PIPELINE_MIN_MEMBERS", 1)
+    n = 20_000
+    kwargs = dict(value_investors=n // 2, trend_followers=n // 2, capital=1e-6,
+                  activity=activity, lag=(1, 30), price_noise=0.01, value_noise=0.01)
+    a, b = pair(kwargs, seed=11)
+    assert run_catching(a, 60, "agents") is None
+    assert run_catching(b, 60, "compiled") is None
+    assert_same_run(a, b)
+    counts = b.results()[["active_value", "active_trend"]].sum(axis=1)
+    above = counts >= kernels.FILL_PREFETCH_ROWS
+    assert above.all() if activity > 0.5 else above.any() and not above.all()
+
+
 def _depths_given(monkeypatch, model, steps=20):
     """The depths FarmerModel passes to run_market over ``model.run(steps)``."""
     from market import kernels
