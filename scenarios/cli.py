@@ -57,7 +57,8 @@ JOBS = {
     "facts": "stylized facts of real indices (S&P 500, NASDAQ, a file) and of a simulated market",
     "phase": "phase diagram over capital and activity: lambda_1, tail index, critical line",
     "farmer-joshi": "Farmer & Joshi (2002): the threshold market of Table 1, and under p < 1",
-    "bench": "benchmarks: plain Mesa model vs agent engine vs compiled engine, and the analysis",
+    "bench": "benchmarks: plain Mesa model vs agent engine vs compiled engine (and its floor "
+             "kernel), and the analysis",
     "dashboard": "the market in a browser: a Solara page on 127.0.0.1 (viz extra)",
 }
 

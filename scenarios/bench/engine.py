@@ -8,7 +8,10 @@ the package the parent runs (a checkout or an installed ``site-packages``), from
 directory.
 
 The plain Mesa model (:mod:`scenarios.bench.plain_mesa`) is the market as a Mesa user would
-write it: one agent per trader, ``agents.do("step")``, activity from ``model.random``.
+write it: one agent per trader, ``agents.do("step")``, activity from ``model.random``. The
+``floor`` rows time :mod:`scenarios.bench.engine_floor` on the same population: the draws of
+the active set and one pass that reads two fields and writes one of each active row, a floor
+under the compiled engine's step (:func:`floor_ratios`), measured in the same run.
 
 Populations: half value investors, half trend followers with lags uniform on 1..100, activity
 p = 0.01, lambda = 1, sigma_eta = 0.1: the paper's critical population, c = 0.08 at N = 10^4.
@@ -50,11 +53,13 @@ FULL = [
     ("agents", 1_000, 20_000), ("agents", 10_000, 3_000), ("agents", 100_000, 300),
     ("compiled", 1_000, 2_000_000), ("compiled", 10_000, 1_000_000),
     ("compiled", 100_000, 100_000), ("compiled", 1_000_000, 10_000),
+    ("floor", 10_000, 1_000_000), ("floor", 1_000_000, 10_000),
 ]
 QUICK = [
     ("plain_mesa", 1_000, 100), ("plain_mesa", 10_000, 10),
     ("agents", 1_000, 1_000), ("agents", 10_000, 200),
     ("compiled", 1_000, 100_000), ("compiled", 10_000, 50_000),
+    ("floor", 10_000, 50_000),
 ]
 
 
@@ -112,6 +117,17 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
         def advance(k):
             for _ in range(k):
                 model.step()
+    elif impl == "floor":
+        from market import FarmerModel
+
+        from .engine_floor import FloorMarket
+
+        floor = FloorMarket(FarmerModel(n_traders // 2, n_traders - n_traders // 2, capital=c,
+                                        activity=ACTIVITY, lag=(1, 100), rng=1))
+        build = time.perf_counter() - t0
+
+        def advance(k):
+            floor.run(k)
     else:
         from market import FarmerModel, MarketDivergence
 
@@ -227,6 +243,7 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
                                "repeats": min(base["repeats"], other["repeats"])})
     result = {
         "rows": rows,
+        "floor_ratios": floor_ratios(rows),
         "compile": {"cold_first_step_s": cold["first_step_s"],
                     "cached_first_step_s": warm["first_step_s"]},
         "speedups": ratios,
@@ -241,6 +258,22 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
     if echo:
         print_table(result)
     return result
+
+
+def floor_ratios(rows: list) -> list:
+    """The compiled engine's time per step over the floor kernel's
+    (:mod:`scenarios.bench.engine_floor`), at each size where both were timed: the ratio of
+    the medians, with the range over every pairing of their repeats."""
+    by = {(r["impl"], r["traders"]): r for r in rows}
+    out = []
+    for n in sorted({r["traders"] for r in rows}):
+        engine, floor = by.get(("compiled", n)), by.get(("floor", n))
+        if engine is not None and floor is not None:
+            med, low, high = ratio_spread(engine["us_per_step_all"], floor["us_per_step_all"])
+            out.append({"traders": n, "compiled_over_floor": med,
+                        "compiled_over_floor_min": low, "compiled_over_floor_max": high,
+                        "repeats": min(engine["repeats"], floor["repeats"])})
+    return out
 
 
 def print_table(result: dict) -> None:
@@ -259,6 +292,9 @@ def print_table(result: dict) -> None:
     for s in result["speedups"]:
         print(f"{s['impl']:>9} engine at N={s['traders']:,}: "
               f"{s['speedup_vs_plain_mesa']:,.0f}x faster per step than the plain Mesa model")
+    for f in result.get("floor_ratios", []):
+        print(f" compiled engine at N={f['traders']:,}: {f['compiled_over_floor']:.2f}x the "
+              f"floor kernel's time per step")
 
 
 def main(argv=None):

@@ -75,7 +75,7 @@ def _from(row: dict, key: str, scale: float = 1.0) -> tuple[float, float, float]
 
 
 #: Engines in the order the table shows them at each size: the baseline first.
-_ENGINES = ("plain_mesa", "python", "agents", "compiled")
+_ENGINES = ("plain_mesa", "python", "agents", "compiled", "floor")
 
 
 def _engine_rows(result: dict) -> list[dict]:
@@ -99,6 +99,9 @@ def _engine_rows(result: dict) -> list[dict]:
         rows.append(_row(f"engine speed-up, {s['impl']} over plain_mesa",
                          f"N={s['traders']:,}", _from(s, "speedup_vs_plain_mesa"), "x",
                          s.get("repeats", 1), target, at_least=True))
+    for f in result.get("floor_ratios", []):
+        rows.append(_row("engine step, compiled over the floor kernel", f"N={f['traders']:,}",
+                         _from(f, "compiled_over_floor"), "x", f.get("repeats", 1)))
     c = result.get("compile")
     if c:
         rows.append(_row("compiled engine first step, new process", "empty numba cache",

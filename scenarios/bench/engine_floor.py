@@ -1,0 +1,77 @@
+"""The floor under the compiled engine's step: the draws of the active set and one visit of it.
+
+:func:`floor_steps` does, per step, only what any engine of this market must do and what the
+memory of a large book makes it pay: it draws the active set with the engine's law (the
+gaps ``floor(E * s)`` of ``market.sampler``, ``E`` the generator's ``standard_exponential``,
+for a population of one activity on consecutive rows, the sampler's one exact bin), and then,
+in a second pass over the active rows, reads two fields of each (its capital and its lag) and
+writes one (its last order). This is the floor the performance issue measured (11 ns per
+active trader at 10^6 traders, 0.51 µs a step at 10^4 on the day it was written), so that a
+run of ``python run.py bench`` puts the engine and this floor side by side, on the same
+machine at the same moment.
+
+It is a floor, not the same work: no orders' arithmetic, no sums, no price or value, no fills
+of holdings and cash, no series, no counts by kind, no prefetching. It runs on the trader
+book of a :class:`market.FarmerModel` of the benchmark's population (the engine's own rows,
+64 bytes each, aligned to a cache line) and draws from that model's generator, so that its
+active sets are those the engine's sampler would draw from the same state
+(``tests/bench/test_engine_floor.py``).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from agents.book import CAPITAL, LAG, LAST_ORDER
+
+__all__ = ["FloorMarket", "floor_steps"]
+
+
+@nb.njit(cache=True)
+def floor_steps(rng, rec, n_rows, rate, active, steps):
+    """``steps`` steps of the floor on the first ``n_rows`` rows of ``rec``.
+
+    Each step draws the active set (rows in increasing order, into ``active``) with gaps
+    ``int(rng.standard_exponential() * rate)``, as the compiled sampler draws one exact bin of
+    consecutive rows, then writes ``capital * lag`` into the last order of each active row.
+    Returns the number of active traders drawn in all.
+    """
+    total = 0
+    for _ in range(steps):
+        k = 0
+        pos = -1
+        while True:
+            skip = rng.standard_exponential() * rate
+            if skip >= n_rows - 1 - pos:
+                break
+            pos += 1 + int(skip)
+            active[k] = pos
+            k += 1
+        for j in range(k):
+            i = active[j]
+            rec[i, LAST_ORDER] = rec[i, CAPITAL] * rec[i, LAG]
+        total += k
+    return total
+
+
+class FloorMarket:
+    """The floor on the book of ``model`` (every trader of one activity), drawing from its
+    generator."""
+
+    def __init__(self, model):
+        sampler = model.sampler
+        if sampler.bin_rate.size != 1 or not np.array_equal(
+                sampler.members, np.arange(model.trader_book.n)):
+            raise ValueError("the floor needs every trader in the sampler's one bin, "
+                             "in row order (a population of one activity)")
+        if np.any(sampler.accept < 1.0):
+            raise ValueError("the floor needs a bin without thinning draws")
+        self.model = model
+        self.rate = float(sampler.bin_rate[0])
+        self.active = np.empty(max(1, model.trader_book.n), dtype=np.int64)
+
+    def run(self, steps: int) -> int:
+        """``steps`` steps; the number of active traders drawn in all."""
+        book = self.model.trader_book
+        return floor_steps(self.model.rng, book.rec, book.n, self.rate, self.active, steps)

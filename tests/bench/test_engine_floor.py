@@ -1,0 +1,90 @@
+"""The floor kernel of the engine benchmark (``scenarios.bench.engine_floor``).
+
+Its docstring promises that it draws the active sets the engine's sampler would draw from the
+same generator state, that its pass writes the last order of exactly the active rows, and that
+it refuses a population its one-bin sampling does not describe. The benchmark's ratio of the
+compiled engine over it is checked on real (tiny) children.
+"""
+
+import copy
+
+import numpy as np
+import pytest
+
+from agents.book import CAPITAL, LAG, LAST_ORDER
+from market import FarmerModel
+from scenarios.bench import engine as bench_engine
+from scenarios.bench.engine_floor import FloorMarket, floor_steps
+from scenarios.bench.summary import summary_rows
+
+
+def _draw(sampler, rng):
+    out = np.empty(sampler.members.size, dtype=np.int64)
+    return out[: sampler.draw(rng, out)]
+
+
+def _model(n=2_000, activity=0.01, seed=4):
+    return FarmerModel(n // 2, n - n // 2, capital=0.02, activity=activity, lag=(1, 100),
+                       rng=seed)
+
+
+def test_the_floor_draws_the_active_sets_of_the_engines_sampler():
+    model = _model()
+    floor = FloorMarket(model)
+    sampler = model.sampler
+    reference = copy.deepcopy(model.rng)
+    drawn = 0
+    for _ in range(50):
+        expected = _draw(sampler, reference)
+        k = floor_steps(model.rng, model.trader_book.rec, model.trader_book.n, floor.rate,
+                        floor.active, 1)
+        np.testing.assert_array_equal(floor.active[:k], expected)
+        drawn += k
+    assert drawn > 0
+    assert model.rng.bit_generator.state == reference.bit_generator.state
+
+
+def test_the_floor_writes_the_last_order_of_the_active_rows_only():
+    model = _model()
+    rec = model.trader_book.rec
+    n = model.trader_book.n
+    rec[:n, LAST_ORDER] = -7.0
+    floor = FloorMarket(model)
+    k = floor_steps(model.rng, rec, n, floor.rate, floor.active, 1)
+    rows = floor.active[:k]
+    assert k > 0
+    np.testing.assert_array_equal(rec[rows, LAST_ORDER], rec[rows, CAPITAL] * rec[rows, LAG])
+    others = np.setdiff1d(np.arange(n), rows)
+    assert (rec[others, LAST_ORDER] == -7.0).all()
+
+
+def test_the_floor_counts_what_it_drew():
+    model = _model(activity=0.05)
+    floor = FloorMarket(model)
+    reference = copy.deepcopy(model.rng)
+    expected = sum(_draw(model.sampler, reference).size for _ in range(20))
+    assert floor.run(20) == expected
+
+
+def test_the_floor_refuses_a_population_of_several_activities():
+    model = FarmerModel(10, 10, capital=0.02, activity=np.linspace(0.01, 0.5, 20), rng=1)
+    with pytest.raises(ValueError, match="one activity"):
+        FloorMarket(model)
+
+
+def test_the_benchmark_gives_the_compiled_engine_over_the_floor():
+    rows = [bench_engine._child("compiled", 1_000, 200, 3),
+            bench_engine._child("floor", 1_000, 200, 3),
+            bench_engine._child("compiled", 2_000, 200, 3)]  # no floor at 2,000: no ratio
+    ratios = bench_engine.floor_ratios(rows)
+    assert [r["traders"] for r in ratios] == [1_000]
+    (r,) = ratios
+    compiled, floor = rows[0]["us_per_step_all"], rows[1]["us_per_step_all"]
+    assert r["compiled_over_floor"] == pytest.approx(np.median(compiled) / np.median(floor))
+    assert r["compiled_over_floor_min"] == pytest.approx(min(compiled) / max(floor))
+    assert r["compiled_over_floor_max"] == pytest.approx(max(compiled) / min(floor))
+    table = summary_rows({"engine": {"rows": rows, "speedups": [], "floor_ratios": ratios,
+                                     "targets": {}}})
+    what = [(t["what"], t["config"]) for t in table]
+    assert ("engine step, floor (wall)", "N=1,000, 200 steps") in what
+    assert ("engine step, compiled over the floor kernel", "N=1,000") in what
