@@ -640,7 +640,7 @@ def run_market(rng, plan, book, params, state, counters, steps, series, record, 
             for t in range(n_fill):
                 j = k - 1 - t
                 if t + FILL_PREFETCH_AHEAD < n_fill:
-                    prefetch_row(rec, active[j - FILL_PREFETCH_AHEAD])
+                    prefetch_row(rec, active[nb.uint64(j - FILL_PREFETCH_AHEAD)])
                 book_fill(rec, nb.uint64(active[j]), orders[j], price, step)
         else:
             for t in range(n_fill):

@@ -67,6 +67,8 @@ class FloorMarket:
                              "in row order (a population of one activity)")
         if np.any(sampler.accept < 1.0):
             raise ValueError("the floor needs a bin without thinning draws")
+        if not sampler.bin_rate[0] > 0.0:  # market.sampler.ALWAYS: nothing to draw
+            raise ValueError("the floor needs an activity below 1 (a bin of gaps to draw)")
         self.model = model
         self.rate = float(sampler.bin_rate[0])
         self.active = np.empty(max(1, model.trader_book.n), dtype=np.int64)

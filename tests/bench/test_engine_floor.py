@@ -28,8 +28,11 @@ def _model(n=2_000, activity=0.01, seed=4):
                        rng=seed)
 
 
-def test_the_floor_draws_the_active_sets_of_the_engines_sampler():
-    model = _model()
+@pytest.mark.parametrize("activity", [0.01, 0.05])
+def test_the_floor_draws_the_active_sets_of_the_engines_sampler(activity):
+    """At 0.01 the reference sampler draws its gaps one at a time, at 0.05 (about 100 a
+    step) in blocks (``market.sampler.BULK_DRAWS``): the same draws either way."""
+    model = _model(activity=activity)
     floor = FloorMarket(model)
     sampler = model.sampler
     reference = copy.deepcopy(model.rng)
@@ -66,10 +69,23 @@ def test_the_floor_counts_what_it_drew():
     assert floor.run(20) == expected
 
 
-def test_the_floor_refuses_a_population_of_several_activities():
-    model = FarmerModel(10, 10, capital=0.02, activity=np.linspace(0.01, 0.5, 20), rng=1)
+def test_the_floor_refuses_what_its_one_bin_of_gaps_does_not_describe():
+    several = FarmerModel(10, 10, capital=0.02, activity=np.linspace(0.01, 0.5, 20), rng=1)
     with pytest.raises(ValueError, match="one activity"):
-        FloorMarket(model)
+        FloorMarket(several)
+    # One bin, but with thinning draws (activities 0.01 to 0.011).
+    thinned = FarmerModel(10, 10, capital=0.02, activity=np.linspace(0.01, 0.011, 20), rng=1)
+    assert thinned.sampler.bin_rate.size == 1
+    with pytest.raises(ValueError, match="thinning"):
+        FloorMarket(thinned)
+    # One activity, but a row no longer traded: the members are not the rows 0, 1, ...
+    gap = FarmerModel(10, 10, capital=0.02, activity=0.1, rng=1)
+    next(t for t in gap.agents if hasattr(t, "activity") and t.unique_id == 4).remove()
+    with pytest.raises(ValueError, match="row order"):
+        FloorMarket(gap)
+    # Everyone always active: no gaps to draw.
+    with pytest.raises(ValueError, match="below 1"):
+        FloorMarket(FarmerModel(10, 10, capital=0.02, activity=1.0, rng=1))
 
 
 def test_the_benchmark_gives_the_compiled_engine_over_the_floor():

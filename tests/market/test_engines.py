@@ -363,11 +363,40 @@ def test_pipelined_kernel_with_prefetched_fills_equals_agents_to_the_bit(activit
                   activity=activity, lag=(1, 30), price_noise=0.01, value_noise=0.01)
     a, b = pair(kwargs, seed=11)
     assert run_catching(a, 60, "agents") is None
-    assert run_catching(b, 60, "compiled") is None
+    assert set(_depths_given(monkeypatch, b, 60)) == {kernels.PIPELINE_DEPTH}
     assert_same_run(a, b)
     counts = b.results()[["active_value", "active_trend"]].sum(axis=1)
     above = counts >= kernels.FILL_PREFETCH_ROWS
     assert above.all() if activity > 0.5 else above.any() and not above.all()
+
+
+_BOUNDS_CHECKED_RUN = """
+import numpy as np
+from market import FarmerModel, kernels
+kernels.PIPELINE_MIN_MEMBERS = 1
+kw = dict(value_investors=10_000, trend_followers=10_000, capital=1e-6, activity=0.6,
+          lag=(1, 30), price_noise=0.01, value_noise=0.01, rng=11)
+a, b = FarmerModel(**kw), FarmerModel(**kw)
+a.run(5, engine="agents", progress=False)
+b.run(5, engine="compiled", progress=False)
+assert a.results().equals(b.results())
+assert np.array_equal(a.trader_book.rec[:a.trader_book.n], b.trader_book.rec[:b.trader_book.n])
+print("ok")
+"""
+
+
+def test_the_prefetching_fills_index_the_active_set_within_its_bounds(tmp_path):
+    """The kernel compiled with numba's bounds checks (a fresh cache) on steps that take the
+    prefetching fill loop: an index before the start of the active set raises there."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path)}
+    done = subprocess.run([sys.executable, "-c", _BOUNDS_CHECKED_RUN], env=env,
+                          capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.strip() == "ok"
 
 
 def _depths_given(monkeypatch, model, steps=20):
