@@ -102,6 +102,16 @@ def time_runs(advance, steps: int, repeats: int) -> tuple[float, list, list]:
     return first, times, cpu_times
 
 
+def _market(n_traders: int, seed: int):
+    """The benchmark's population (module docstring) as a ``FarmerModel``: what the engines
+    run and the floor kernel's book."""
+    from market import FarmerModel
+
+    return FarmerModel(n_traders // 2, n_traders - n_traders // 2,
+                       capital=capital_for(n_traders), activity=ACTIVITY, lag=(1, 100),
+                       rng=seed)
+
+
 def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
     """Build one market, time ``repeats`` runs of ``steps`` steps, report as a dict."""
     rss0 = peak_rss_kb()
@@ -118,24 +128,17 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
             for _ in range(k):
                 model.step()
     elif impl == "floor":
-        from market import FarmerModel
-
         from .engine_floor import FloorMarket
 
-        floor = FloorMarket(FarmerModel(n_traders // 2, n_traders - n_traders // 2, capital=c,
-                                        activity=ACTIVITY, lag=(1, 100), rng=1))
+        floor = FloorMarket(_market(n_traders, 1))
         build = time.perf_counter() - t0
 
         def advance(k):
             floor.run(k)
     else:
-        from market import FarmerModel, MarketDivergence
+        from market import MarketDivergence
 
-        def new(seed):
-            return FarmerModel(n_traders // 2, n_traders - n_traders // 2, capital=c,
-                               activity=ACTIVITY, lag=(1, 100), rng=seed)
-
-        model = new(1)
+        model = _market(n_traders, 1)
         build = time.perf_counter() - t0
 
         def advance(k):
@@ -148,7 +151,7 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
                 except MarketDivergence:
                     k -= model.steps - before
                     restarts.append(model.steps)
-                    model = new(1 + len(restarts))
+                    model = _market(n_traders, 1 + len(restarts))
 
     first, times, cpu_times = time_runs(advance, steps, repeats)
     rss1 = peak_rss_kb()
@@ -227,20 +230,9 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
             rows.append(_spawn(impl, n, steps, repeats, cache))
         if echo:
             progress("")
-    by = {(r["impl"], r["traders"]): r for r in rows}
-    ratios = []
-    for n in sorted({r["traders"] for r in rows}):
-        base = by.get(("plain_mesa", n))
-        if base is None:
-            continue
-        for impl in ("agents", "compiled"):
-            other = by.get((impl, n))
-            if other is not None:
-                med, low, high = ratio_spread(base["us_per_step_all"], other["us_per_step_all"])
-                ratios.append({"traders": n, "impl": impl, "speedup_vs_plain_mesa": med,
-                               "speedup_vs_plain_mesa_min": low,
-                               "speedup_vs_plain_mesa_max": high,
-                               "repeats": min(base["repeats"], other["repeats"])})
+    ratios = [{"impl": impl, **r} for n in sorted({r["traders"] for r in rows})
+              for impl in ("agents", "compiled")
+              for r in _ratio(rows, n, "plain_mesa", impl, "speedup_vs_plain_mesa")]
     result = {
         "rows": rows,
         "floor_ratios": floor_ratios(rows),
@@ -260,20 +252,25 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
     return result
 
 
+def _ratio(rows: list, n: int, num: str, den: str, key: str) -> list:
+    """``[{traders, key, key_min, key_max, repeats}]`` for the time per step of ``num`` over
+    that of ``den`` at ``n`` traders (:func:`ratio_spread` of their repeats), or ``[]`` when
+    one of them was not timed there."""
+    by = {(r["impl"], r["traders"]): r for r in rows}
+    a, b = by.get((num, n)), by.get((den, n))
+    if a is None or b is None:
+        return []
+    med, low, high = ratio_spread(a["us_per_step_all"], b["us_per_step_all"])
+    return [{"traders": n, key: med, f"{key}_min": low, f"{key}_max": high,
+             "repeats": min(a["repeats"], b["repeats"])}]
+
+
 def floor_ratios(rows: list) -> list:
     """The compiled engine's time per step over the floor kernel's
     (:mod:`scenarios.bench.engine_floor`), at each size where both were timed: the ratio of
     the medians, with the range over every pairing of their repeats."""
-    by = {(r["impl"], r["traders"]): r for r in rows}
-    out = []
-    for n in sorted({r["traders"] for r in rows}):
-        engine, floor = by.get(("compiled", n)), by.get(("floor", n))
-        if engine is not None and floor is not None:
-            med, low, high = ratio_spread(engine["us_per_step_all"], floor["us_per_step_all"])
-            out.append({"traders": n, "compiled_over_floor": med,
-                        "compiled_over_floor_min": low, "compiled_over_floor_max": high,
-                        "repeats": min(engine["repeats"], floor["repeats"])})
-    return out
+    return [r for n in sorted({r["traders"] for r in rows})
+            for r in _ratio(rows, n, "compiled", "floor", "compiled_over_floor")]
 
 
 def print_table(result: dict) -> None:
