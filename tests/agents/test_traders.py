@@ -335,3 +335,25 @@ def test_remove_keeps_the_state_readable(model):
     vi.remove()
     assert vi.removed and vi not in model.agents
     assert (vi.holdings, vi.cash, vi.activations) == (1.0, -2.0, 1)
+
+
+def _one_line_a_row(rec):
+    return (rec.dtype == np.float64 and rec.ndim == 2 and rec.shape[1] == 8
+            and rec.flags.c_contiguous and rec.ctypes.data % 64 == 0)
+
+
+def test_the_book_keeps_each_row_on_one_cache_line():
+    """``agents.book``: the rows are a C-contiguous ``(capacity, 8)`` float64 array aligned to
+    64 bytes (one active trader, one cache line), when the book is made, when it grows and
+    when it is rebuilt from a saved state."""
+    model = FarmerModel(3, 3, capital=0.01, activity=0.2, rng=1)
+    assert _one_line_a_row(model.trader_book.rec)
+    capacity = model.trader_book.rec.shape[0]
+    ValueInvestor.create_many(model, 2 * capacity, capital=0.01, activity=0.2)
+    assert model.trader_book.rec.shape[0] > capacity
+    assert _one_line_a_row(model.trader_book.rec)
+    model.run(20, engine="compiled", progress=False)
+    rebuilt = FarmerModel.from_state(*model.state())
+    assert _one_line_a_row(rebuilt.trader_book.rec)
+    n = model.trader_book.n
+    assert np.array_equal(rebuilt.trader_book.rec[:n], model.trader_book.rec[:n])
