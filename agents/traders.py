@@ -54,6 +54,7 @@ import itertools
 import math
 import numbers
 import weakref
+from collections import defaultdict
 
 import mesa
 import numpy as np
@@ -125,6 +126,47 @@ def per_trader_values(name: str, value, n: int, check, lo: float, hi: float, wha
         i = int(np.flatnonzero(bad)[0])
         raise ValueError(f"{name}: expected {what}, got {float(arr[i])!r} (trader {i})")
     return arr.copy()
+
+
+class _ModelIdCounters(weakref.WeakKeyDictionary):
+    """Mesa's table of per-model id counters, holding each model weakly.
+
+    Mesa up to 3.4 keeps ``Agent._ids``, a ``defaultdict`` keyed by the model, as a class
+    attribute: it holds every model ever given an agent, with its agents, its book and its
+    series, for as long as the process lives (mesa/mesa#3179, fixed in Mesa 3.5 by counting on
+    the model itself). A sweep worker running 10^6-step cells of the paper's population kept
+    81 MB more after each cell (``/proc/self/statm``, 2026-12-18). This table gives the same
+    counters, created on first use with Mesa's own factory, and forgets a model once nothing
+    else holds it.
+    """
+
+    def __init__(self, factory, items=()):
+        super().__init__()
+        self.factory = factory
+        for model, counter in items:
+            self[model] = counter
+
+    def __getitem__(self, model):
+        try:
+            return self.data[weakref.ref(model)]
+        except KeyError:
+            counter = self[model] = self.factory()
+            return counter
+
+
+def _release_models_held_by_mesa() -> None:
+    """Put :class:`_ModelIdCounters` in place of Mesa's ``Agent._ids`` (Mesa <= 3.4 only).
+
+    Done once, at import: every Mesa model in the process, ours or not, gets the same ids
+    as before and is freed when its last other reference goes. A Mesa without the table (3.5
+    on) or with another kind of table is left as it is.
+    """
+    table = mesa.Agent.__dict__.get("_ids")
+    if type(table) is defaultdict and table.default_factory is not None:
+        mesa.Agent._ids = _ModelIdCounters(table.default_factory, list(table.items()))
+
+
+_release_models_held_by_mesa()
 
 
 def new_unique_ids(model, n: int) -> np.ndarray:

@@ -6,8 +6,11 @@ trades again and keeps its booked state; both engines sum the orders in the samp
 over rows, so they agree to the bit across joins and leaves.
 """
 
+import gc
 import signal
+import weakref
 
+import mesa
 import numpy as np
 import pandas as pd
 import pytest
@@ -541,6 +544,54 @@ def test_model_agents_are_the_traders_and_the_market_maker_keeps_its_own_id():
     model.market_maker = maker
     assert maker not in model.agents and MarketMaker not in model.agents_by_type
     assert maker.unique_id not in ids + [mm.unique_id, late.unique_id]
+
+
+class _Walker(mesa.Agent):
+    """A user's own Mesa agent, not a trader."""
+
+
+def _freed(make) -> bool:
+    """Whether the model ``make()`` returns is gone once its caller drops it."""
+    ref = weakref.ref(make())
+    gc.collect()
+    return ref() is None
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_model_nothing_holds_is_freed(engine):
+    # Mesa up to 3.4 keeps every model it gave an agent id in Agent._ids, a class-level
+    # table, for the life of the process (mesa/mesa#3179); agents.traders swaps it for one
+    # that holds models weakly. A late trader, a user's agent, a second market maker and a
+    # model restored from its state are freed too.
+    def make():
+        model = base()
+        model.run(50, engine=engine)
+        Contrarian(model, 0.1, 0.5, lag=3)
+        _Walker(model)
+        model.market_maker = MarketMaker(model, 2.0)
+        model.run(50, engine=engine)
+        return model
+
+    assert _freed(make)
+    assert _freed(lambda: FarmerModel.from_state(*make().state()))
+
+
+def test_a_plain_mesa_model_is_freed_and_keeps_its_ids():
+    def make():
+        model = mesa.Model(rng=1)
+        walkers = [_Walker(model) for _ in range(3)]
+        assert [w.unique_id for w in walkers] == [1, 2, 3]
+        return model
+
+    assert _freed(make)
+
+
+def test_traders_and_a_users_agents_share_one_id_counter():
+    model = FarmerModel(3, 4, capital=0.1, activity=0.3, lag=(1, 5), rng=3)
+    ids = [a.unique_id for a in model.agents] + [model.market_maker.unique_id]
+    walker = _Walker(model)
+    late = Contrarian(model, 0.1, 0.5, lag=3)
+    assert walker.unique_id == max(ids) + 1 and late.unique_id == walker.unique_id + 1
 
 
 def test_agentset_operations_that_need_trader_fields_work():

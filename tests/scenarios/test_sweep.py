@@ -62,6 +62,26 @@ def test_sweep_on_two_workers_equals_the_serial_sweep_to_the_bit(cluster, tmp_pa
     _same(on_disk, table)
 
 
+def _models_alive() -> int:
+    """FarmerModel objects alive in this process after a full collection."""
+    import gc
+
+    from market import FarmerModel
+
+    gc.collect()
+    return sum(isinstance(o, FarmerModel) for o in gc.get_objects())
+
+
+def test_the_workers_keep_no_model_after_their_cells(cluster, tmp_path):
+    # Mesa up to 3.4 kept every model in Agent._ids for the life of the process: a worker's
+    # memory grew by each cell's model, series included, until Dask killed it.
+    run_sweep(SweepSpec(**SMALL), tmp_path, client=cluster, progress=False)
+    assert set(cluster.run(_models_alive).values()) == {0}
+    before = _models_alive()
+    _serial(SweepSpec(**SMALL))
+    assert _models_alive() == before
+
+
 def test_a_cell_does_not_depend_on_the_other_cells():
     spec = SweepSpec(**SMALL)
     more = SweepSpec(**{**SMALL, "seeds": 3})
