@@ -157,6 +157,9 @@ def _sweep_rows(result: dict) -> list[dict]:
                              _from(r, "parallel_overhead", 100), "%", r["repeats"]))
             rows.append(_row("sweep overhead over parallel loops (CPU)", config,
                              _from(r, "parallel_cpu_overhead", 100), "%", r["repeats"]))
+        if "hardware_share" in r:  # those loops against the one loop: no sweep at all
+            rows.append(_row("plain loops side by side over one loop (wall)", config,
+                             _from(r, "hardware_share", 100), "%", r["repeats"]))
     first = result["rows"][0]
     rows.append(_row("sweep throughput, 2 workers over 1",
                      f"{first['cells']} cells x {first['steps']:,} steps",

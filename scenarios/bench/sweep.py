@@ -1,7 +1,8 @@
 """Sweep benchmark: a sweep's overhead against the same cells run in a plain loop.
 
 Cells are runs of the paper's critical population (``scenarios.critical.CRITICAL``, 10^4
-traders) measured by their variance only, so that a cell's time is the simulation's. Each
+traders) measured by their variance only, so that a cell's time is the simulation's: one
+point of a sweep, with as many replicates as cells. Each
 configuration gets a fresh ``LocalCluster``; one warm-up sweep (numba cache load, first-touch
 memory) runs on it before the clock starts.
 
@@ -9,7 +10,7 @@ The loop is what a user would write without the sweep, in a process of its own (
 that runs nothing else, as a user's script would: the driver's process holds the cluster's
 scheduler and client, whose threads would tick inside the loop), after the same warm-up as a
 worker's (:data:`WARM_CELLS` cells of 1000 steps): for each cell, its generators from
-``SeedSequence(seed, spawn_key=(point, 0))``, ``FarmerModel(...)``, ``run(steps)``,
+``SeedSequence(seed, spawn_key=(0, replicate))``, ``FarmerModel(...)``, ``run(steps)``,
 ``np.var(model.datacollector.series["ret"])``, the per-cell work of the sweep's variance
 measure (``model.results()`` would build a DataFrame the sweep does not: about 1% of a
 10^5-step cell's CPU time, a cost the baseline should not carry). Its numbers equal the
@@ -33,6 +34,9 @@ with its range over them (``<key>_min``, ``<key>_max``; the per-repeat values in
   times``, the share of worker time outside ``run_cell`` (scheduling, transfer, files);
 - ``parallel_overhead``, ``parallel_cpu_overhead`` (more than one worker): the sweep's wall
   and CPU time over those of the parallel loops, minus 1;
+- ``hardware_share`` (more than one worker): the parallel loops' wall x workers over the
+  loop's, minus 1: what running ``workers`` simulations side by side costs the machine (the
+  shared cache, memory and cores), which a sweep on as many workers pays too;
 - ``others_cores``: the CPU the rest of the machine used during the sweeps (``/proc/stat``
   minus this benchmark's processes, over the wall time; absent where there is no
   ``/proc/stat``): a wall figure taken while ``others_cores`` is well above 0 measured other
@@ -41,7 +45,10 @@ with its range over them (``<key>_min``, ``<key>_max``; the per-repeat values in
   below :data:`QUIET_CORES` in all their windows, and the overheads over those alone.
 
 The targets of the sweep issue: two workers at least 1.7 times the throughput of one, for
-cells of 10^6 steps; overhead below 5% at 10^5 steps.
+cells of 10^6 steps; overhead below 5% at 10^5 steps. The configurations: 10^6-step cells on
+1 and 2 workers, and 10^5-step cells on 2 workers and on 1 (where no second simulation runs
+beside a cell, so that its overhead is the sweep's own). The timed window of a sweep is
+``run_sweep`` itself, with its files; removing its folder afterwards is not timed.
 """
 
 from __future__ import annotations
@@ -67,8 +74,9 @@ def _spec(steps: int, cells: int, seed: int):
 
     base = {k: v for k, v in CRITICAL.items() if k != "lag"}
     base["lag"] = "1:100"
-    return SweepSpec(base=base, points=[{} for _ in range(cells)], seeds=1, seed=seed,
-                     steps=steps, measures={"variance": {}}, name=f"bench-{steps}")
+    # One point, ``cells`` replicates: how a user asks for many runs of one market.
+    return SweepSpec(base=base, points=[{}], seeds=cells, seed=seed, steps=steps,
+                     measures={"variance": {}}, name=f"bench-{steps}")
 
 
 def _cpu() -> float:
@@ -104,7 +112,8 @@ WARM_CELLS = 4
 
 
 def _cells(steps: int, first: int, count: int, seed: int = 2) -> dict:
-    """The cells ``first .. first + count - 1`` of ``_spec(steps, ..., seed)``, in a loop."""
+    """The cells (replicates) ``first .. first + count - 1`` of ``_spec(steps, ..., seed)``,
+    in a loop."""
     import numpy as np
 
     from market import FarmerModel
@@ -112,8 +121,8 @@ def _cells(steps: int, first: int, count: int, seed: int = 2) -> dict:
 
     variances = []
     start, clock, cpu = time.time(), time.perf_counter(), _cpu()
-    for point in range(first, first + count):
-        model_ss, _ = np.random.SeedSequence(seed, spawn_key=(point, 0)).spawn(2)
+    for replicate in range(first, first + count):
+        model_ss, _ = np.random.SeedSequence(seed, spawn_key=(0, replicate)).spawn(2)
         model = FarmerModel(**CRITICAL, rng=np.random.default_rng(model_ss))
         model.run(steps, progress=False)
         variances.append(float(np.var(model.datacollector.series["ret"])))
@@ -178,10 +187,10 @@ def _sweep(client, workers: int, steps: int, cells: int) -> dict:
 
     worker_cpu = client.run(_cpu)
     machine = _machine_cpu()
-    start, cpu = time.perf_counter(), _cpu()
-    with tempfile.TemporaryDirectory() as out:
+    with tempfile.TemporaryDirectory() as out:  # its removal is the benchmark's, not timed
+        start, cpu = time.perf_counter(), _cpu()
         table = run_sweep(_spec(steps, cells, seed=2), out, client=client, progress=False)
-    wall, cpu = time.perf_counter() - start, _cpu() - cpu
+        wall, cpu = time.perf_counter() - start, _cpu() - cpu
     machine = None if machine is None else _machine_cpu() - machine
     after = client.run(_cpu)
     cpu += sum(after[w] - worker_cpu.get(w, 0.0) for w in after)
@@ -189,7 +198,7 @@ def _sweep(client, workers: int, steps: int, cells: int) -> dict:
     return {"wall_s": wall, "cpu_s": cpu, "busy_s": busy,
             "others_cores": _others(machine, cpu, wall),
             "cell_s_median": float(statistics.median(table["seconds"])),
-            "variances": table.sort_values("point")["variance"].tolist()}
+            "variances": table.sort_values(["point", "replicate"])["variance"].tolist()}
 
 
 def _one(workers: int, steps: int, cells: int, repeats: int) -> dict:
@@ -228,6 +237,9 @@ def _one(workers: int, steps: int, cells: int, repeats: int) -> dict:
                                       for s in sweeps])
     if parallels:
         add_spread(row, "parallel_wall_s", [x["wall_s"] for x in parallels])
+        # What two simulations side by side cost the hardware, with no sweep at all.
+        add_spread(row, "hardware_share", [p["wall_s"] * workers / x["wall_s"] - 1
+                                           for p, x in zip(parallels, loops)])
         add_spread(row, "parallel_overhead", [s["wall_s"] / x["wall_s"] - 1
                                               for s, x in zip(sweeps, parallels)])
         add_spread(row, "parallel_cpu_overhead", [s["cpu_s"] / x["cpu_s"] - 1
@@ -247,10 +259,11 @@ def _one(workers: int, steps: int, cells: int, repeats: int) -> dict:
 
 
 def run(quick: bool = False, echo: bool = True, repeats: int = 3) -> dict:
-    """Time sweeps of 10^6-step cells on 1 and 2 workers, and of 10^5-step cells on 2."""
+    """Time sweeps of 10^6-step cells on 1 and 2 workers, and of 10^5-step cells on 2 and 1
+    (one worker: the sweep's own overhead, with no second simulation beside the cells)."""
     big, cells = (100_000, 4) if quick else (1_000_000, 8)
     rows = [_one(1, big, cells, repeats), _one(2, big, cells, repeats),
-            _one(2, 100_000, 4 * cells, repeats)]
+            _one(2, 100_000, 4 * cells, repeats), _one(1, 100_000, 4 * cells, repeats)]
     # Throughput of 2 workers over 1 = the 1-worker sweep's wall over the 2-worker one's.
     speedup, low, high = ratio_spread(rows[0]["wall_s_all"], rows[1]["wall_s_all"])
     result = {"rows": rows, "speedup_2_vs_1": rows[1]["cells_per_s"] / rows[0]["cells_per_s"],
@@ -267,13 +280,14 @@ def print_table(result: dict) -> None:
 
     print(f"\n{'workers':>8}{'steps':>11}{'cells':>7}{'wall s':>9}{'loop s':>9}{'cells/s':>9}"
           f"{'cell s':>8}{'overhead':>10}{'cpu ovh':>9}{'cell ovh':>10}{'par ovh':>9}"
-          f"{'par cpu':>9}{'others':>8}")
+          f"{'par cpu':>9}{'hw':>8}{'others':>8}")
     for r in result["rows"]:
         others = f"{r['others_cores']:>8.2f}" if "others_cores" in r else f"{'-':>8}"
         print(f"{r['workers']:>8}{r['steps']:>11,}{r['cells']:>7}{r['wall_s']:>9.2f}"
               f"{r['loop_wall_s']:>9.2f}{r['cells_per_s']:>9.3f}{r['cell_s_median']:>8.2f}"
               f"{r['overhead']:>9.1%}{r['cpu_overhead']:>9.1%}{r['cell_overhead']:>10.1%}"
-              f"{pct(r, 'parallel_overhead')}{pct(r, 'parallel_cpu_overhead')}{others}")
+              f"{pct(r, 'parallel_overhead')}{pct(r, 'parallel_cpu_overhead')}"
+              f"{pct(r, 'hardware_share')[1:]}{others}")
         if r.get("quiet_repeats"):
             print(f"{'':>8} quiet repeats (the rest of the machine < {QUIET_CORES} core): "
                   f"{r['quiet_repeats']} of {r['repeats']}, overhead {r['quiet_overhead']:.1%}, "
@@ -283,7 +297,8 @@ def print_table(result: dict) -> None:
                      else ""))
     print(f"medians of {result['rows'][0]['repeats']} alternated runs; overhead = sweep wall "
           f"x workers / loop wall - 1 (target < {result['targets']['overhead_at_1e5']:.0%} at "
-          f"10^5 steps); par = against as many plain loops at once as workers; others = cores "
+          f"10^5 steps); par = against as many plain loops at once as workers; hw = those loops' "
+          f"wall x workers over the loop's (the hardware's share, no sweep); others = cores "
           f"the rest of the machine used during the sweeps; sweep throughput, 2 workers "
           f"against 1: {result['speedup_2_vs_1']:.2f}x (target "
           f"{result['targets']['speedup_2_vs_1']}x)")

@@ -69,6 +69,7 @@ def _result():
         if workers > 1:
             add_spread(row, "parallel_overhead", [0.02, 0.01, 0.05])
             add_spread(row, "parallel_cpu_overhead", [0.01, 0.02, 0.0])
+            add_spread(row, "hardware_share", [0.03, 0.02, 0.04])
         sweep_rows.append(row)
     speed, low, high = ratio_spread(sweep_rows[0]["wall_s_all"], sweep_rows[1]["wall_s_all"])
     store = {"rows": [], "reads": [], "targets": {"time_ratio": 1.3, "write_cost": 0.10}}
@@ -116,7 +117,8 @@ def test_one_row_per_headline_figure_each_median_within_its_range():
     expected = (4 + 2 + 2            # engine rows, speed-ups, first step cold and cached
                 + 5 + 3              # Farmer-Joshi rows and ratios
                 + 2 * 3 + 1          # sweep overhead wall and CPU per row, throughput 2 / 1
-                + 2 * 2              # and over parallel loops, for the rows of two workers
+                + 2 * 3              # and over parallel loops with the loops' hardware
+                                     # share, for the rows of two workers
                 + 4 + 3              # store bytes, time ratio, two peak RSS; three reads
                 + 2                  # analysis
                 + 2)                 # paper wall and CPU
@@ -145,6 +147,10 @@ def test_one_row_per_headline_figure_each_median_within_its_range():
     assert (parallel["median"], parallel["min"], parallel["max"]) == pytest.approx((2, 1, 5))
     assert ("sweep overhead over parallel loops (wall)",
             "1 worker(s), 4 cells x 100,000 steps") not in by
+    share = by[("plain loops side by side over one loop (wall)",
+                "2 worker(s), 16 cells x 100,000 steps")]
+    assert (share["median"], share["min"], share["max"]) == pytest.approx((3, 2, 4))
+    assert share["target"] is None
     user = by[("Farmer-Joshi user-declared over built-in, compiled", "CPU time")]
     assert user["target"] == "<= 1.5"
     agents = by[("Farmer-Joshi speed-up, agents over plain_mesa", "CPU time")]
