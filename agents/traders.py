@@ -128,38 +128,67 @@ def per_trader_values(name: str, value, n: int, check, lo: float, hi: float, wha
     return arr.copy()
 
 
-class _ModelIdCounters(weakref.WeakKeyDictionary):
-    """Mesa's table of per-model id counters, holding each model weakly.
+class _ModelIdCounters:
+    """Mesa's table of per-model id counters, each model held weakly and keyed by identity.
 
-    Mesa up to 3.4 keeps ``Agent._ids``, a ``defaultdict`` keyed by the model, as a class
+    Mesa 3.3 keeps ``Agent._ids``, a ``defaultdict`` keyed by the model, as a class
     attribute: it holds every model ever given an agent, with its agents, its book and its
-    series, for as long as the process lives (mesa/mesa#3179, fixed in Mesa 3.5 by counting on
-    the model itself). A sweep worker running 10^6-step cells of the paper's population kept
-    81 MB more after each cell (``/proc/self/statm``, 2026-12-18). This table gives the same
-    counters, created on first use with Mesa's own factory, and forgets a model once nothing
-    else holds it.
+    series, for as long as the process lives (mesa/mesa#3179; Mesa 3.4.2 and 3.5 count on the
+    model itself). A process running 10^6-step markets of the paper's population one after another
+    kept 81 MB more after each (``/proc/self/statm``, 2026-12-18).
+
+    This table gives the same counters, created on first use with Mesa's own factory, and
+    drops a model's counter when the model is freed (``weakref.finalize``). It is keyed by
+    ``id(model)``, so that models that compare equal keep counters of their own, and a missing
+    counter is stored with ``dict.setdefault``, so that two threads giving a model its first
+    agents at once get one counter. An object that cannot be weakly referenced is held, as
+    Mesa's table held every model.
     """
 
     def __init__(self, factory, items=()):
-        super().__init__()
         self.factory = factory
+        self._counters = {}  # id(model) -> its counter
+        self._held = {}  # id(model) -> the model, for those without weak references
         for model, counter in items:
             self[model] = counter
 
-    def __getitem__(self, model):
+    def _watch(self, model, key) -> None:
         try:
-            return self.data[weakref.ref(model)]
-        except KeyError:
-            counter = self[model] = self.factory()
-            return counter
+            weakref.finalize(model, self._counters.pop, key, None).atexit = False
+        except TypeError:  # no weak references to it: keep it, and its id, alive
+            self._held[key] = model
+
+    def __getitem__(self, model):
+        key = id(model)
+        counter = self._counters.get(key)
+        if counter is None:
+            fresh = self.factory()
+            counter = self._counters.setdefault(key, fresh)
+            if counter is fresh:
+                self._watch(model, key)
+        return counter
+
+    def __setitem__(self, model, counter) -> None:
+        key = id(model)
+        if self._counters.setdefault(key, counter) is counter:
+            self._watch(model, key)
+        else:
+            self._counters[key] = counter
+
+    def __contains__(self, model) -> bool:
+        return id(model) in self._counters
+
+    def __len__(self) -> int:
+        return len(self._counters)
 
 
 def _release_models_held_by_mesa() -> None:
-    """Put :class:`_ModelIdCounters` in place of Mesa's ``Agent._ids`` (Mesa <= 3.4 only).
+    """Put :class:`_ModelIdCounters` in place of Mesa's ``Agent._ids`` (Mesa 3.3).
 
     Done once, at import: every Mesa model in the process, ours or not, gets the same ids
-    as before and is freed when its last other reference goes. A Mesa without the table (3.5
-    on) or with another kind of table is left as it is.
+    as before and is freed when its last other reference goes; the counters of models made
+    before the import are carried over. A Mesa without the table (3.4.2 and 3.5) or with another kind
+    of table is left as it is.
     """
     table = mesa.Agent.__dict__.get("_ids")
     if type(table) is defaultdict and table.default_factory is not None:

@@ -9,6 +9,7 @@ over rows, so they agree to the bit across joins and leaves.
 import gc
 import signal
 import weakref
+from pathlib import Path
 
 import mesa
 import numpy as np
@@ -21,6 +22,7 @@ from market import model as model_module
 
 from ._util import assert_same_run
 
+ROOT = Path(__file__).resolve().parents[2]
 ENGINES = ["python", "agents", "compiled"]
 
 
@@ -559,7 +561,7 @@ def _freed(make) -> bool:
 
 @pytest.mark.parametrize("engine", ENGINES)
 def test_a_model_nothing_holds_is_freed(engine):
-    # Mesa up to 3.4 keeps every model it gave an agent id in Agent._ids, a class-level
+    # Mesa 3.3 keeps every model it gave an agent id in Agent._ids, a class-level
     # table, for the life of the process (mesa/mesa#3179); agents.traders swaps it for one
     # that holds models weakly. A late trader, a user's agent, a second market maker and a
     # model restored from its state are freed too.
@@ -584,6 +586,64 @@ def test_a_plain_mesa_model_is_freed_and_keeps_its_ids():
         return model
 
     assert _freed(make)
+
+
+def test_models_that_compare_equal_keep_ids_of_their_own():
+    class Same(mesa.Model):  # every Same equals every other
+        __eq__ = lambda self, other: isinstance(other, Same)  # noqa: E731
+        __hash__ = lambda self: 0  # noqa: E731
+
+    first, second = Same(rng=1), Same(rng=2)
+    _Walker(first)
+    ids = [_Walker(second).unique_id]
+    del first
+    gc.collect()
+    ids += [_Walker(second).unique_id for _ in range(2)]
+    assert len(set(ids)) == 3
+
+
+def test_objects_without_weak_references_are_held_and_counted():
+    import functools
+    import itertools
+
+    from agents.traders import _ModelIdCounters
+
+    counters = _ModelIdCounters(functools.partial(itertools.count, 1))
+    key = object()  # no weak references to a bare object
+    assert [next(counters[key]), next(counters[key])] == [1, 2] and key in counters
+
+
+def test_another_kind_of_id_table_is_left_alone(monkeypatch):
+    from agents.traders import _release_models_held_by_mesa
+
+    table = {}
+    monkeypatch.setattr(mesa.Agent, "_ids", table)
+    _release_models_held_by_mesa()
+    assert mesa.Agent.__dict__["_ids"] is table
+
+
+def test_models_made_before_the_package_is_imported_keep_their_counters():
+    # A new process: Mesa's own table until `agents` is imported, then the weak one.
+    code = """
+import gc, weakref
+import mesa
+if not isinstance(mesa.Agent.__dict__.get("_ids"), dict):
+    print("no table"); raise SystemExit
+kept, dropped = mesa.Model(rng=1), mesa.Model(rng=2)
+[mesa.Agent(kept) for _ in range(3)]
+mesa.Agent(dropped)
+ref = weakref.ref(dropped)
+del dropped
+import agents
+gc.collect()
+print(ref() is None, mesa.Agent(kept).unique_id)
+"""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=str(ROOT)).stdout.split()
+    assert out in (["no", "table"], ["True", "4"])
 
 
 def test_traders_and_a_users_agents_share_one_id_counter():

@@ -73,8 +73,8 @@ def _models_alive() -> int:
 
 
 def test_the_workers_keep_no_model_after_their_cells(cluster, tmp_path):
-    # Mesa up to 3.4 kept every model in Agent._ids for the life of the process: a worker's
-    # memory grew by each cell's model, series included, until Dask killed it.
+    # Mesa 3.3 keeps every model in Agent._ids for the life of the process: a worker's
+    # memory grew by each cell's model, series included.
     run_sweep(SweepSpec(**SMALL), tmp_path, client=cluster, progress=False)
     assert set(cluster.run(_models_alive).values()) == {0}
     before = _models_alive()
