@@ -592,5 +592,15 @@ class Run:
         return series_frame(self.store)
 
     def close(self) -> None:
-        """Stop the writer thread (the run stays resumable from its last checkpoint)."""
+        """Stop the writer thread (the run stays resumable from its last checkpoint).
+
+        Until a run is finished or closed, its writer thread refers to the model, which stays
+        in memory; ``with Run.create(...) as run:`` closes it however the block ends.
+        """
         self.collector.close()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -212,3 +212,21 @@ def test_bad_options_are_refused(tmp_path):
     with pytest.raises(ValueError, match="no checkpoint"):
         Run.open(tmp_path / "nothing")
     assert np.isfinite(model.price)
+
+
+def test_a_run_left_by_its_with_block_is_closed_and_its_market_freed(tmp_path):
+    import gc
+    import weakref
+
+    with pytest.raises(RuntimeError, match="stop here"):
+        with Run.create(critical(), tmp_path, chunk_steps=500, checkpoint_every=1_000) as run:
+            run.advance(1_500)
+            thread, model = run.collector._thread, weakref.ref(run.model)
+            raise RuntimeError("stop here")
+    assert not thread.is_alive() and run.collector._thread is None
+    del run
+    gc.collect()
+    assert model() is None
+    resumed = FarmerModel.resume(tmp_path)  # still resumable, from its checkpoint
+    assert resumed.steps == 1_000
+    resumed.stream.close()
