@@ -11,6 +11,15 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _importable(name: str) -> bool:
+    """Whether ``name`` can be imported; False too when a parent package is missing (for a
+    dotted name, ``find_spec`` imports the parent and raises)."""
+    try:
+        return importlib.util.find_spec(name) is not None
+    except ModuleNotFoundError:
+        return False
+
+
 def require(*modules: str) -> None:
     """Skip unless ``modules`` are importable, or fail where the docs are required.
 
@@ -19,7 +28,7 @@ def require(*modules: str) -> None:
     ``.ci/run`` installs it and sets ``FARMER_REQUIRE_DOCS=1``, so that in CI a missing tool is
     a failure, not a silent skip.
     """
-    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    missing = [m for m in modules if not _importable(m)]
     if not missing:
         return
     extra = "viz" if missing == ["solara"] else "docs"
