@@ -170,10 +170,9 @@ class _ModelIdCounters:
 
     def __setitem__(self, model, counter) -> None:
         key = id(model)
-        if self._counters.setdefault(key, counter) is counter:
+        if key not in self._counters:
             self._watch(model, key)
-        else:
-            self._counters[key] = counter
+        self._counters[key] = counter
 
     def __contains__(self, model) -> bool:
         return id(model) in self._counters
@@ -186,8 +185,9 @@ def _release_models_held_by_mesa() -> None:
     """Put :class:`_ModelIdCounters` in place of Mesa's ``Agent._ids`` (Mesa 3.3).
 
     Done once, at import: every Mesa model in the process, ours or not, gets the same ids
-    as before and is freed when its last other reference goes; the counters of models made
-    before the import are carried over. A Mesa without the table (3.4.2 and 3.5) or with another kind
+    as before (models that compare equal now count apart: see :class:`_ModelIdCounters`) and
+    is freed when its last other reference goes; the counters of models made before the
+    import are carried over. A Mesa without the table (3.4.2 and 3.5) or with another kind
     of table is left as it is.
     """
     table = mesa.Agent.__dict__.get("_ids")

@@ -6,8 +6,12 @@ trades again and keeps its booked state; both engines sum the orders in the samp
 over rows, so they agree to the bit across joins and leaves.
 """
 
+import functools
 import gc
+import itertools
 import signal
+import subprocess
+import sys
 import weakref
 from pathlib import Path
 
@@ -17,6 +21,7 @@ import pandas as pd
 import pytest
 
 from agents import Contrarian, LinearTrader, MarketMaker, Trader, TrendFollower, ValueInvestor
+from agents.traders import _ModelIdCounters, _release_models_held_by_mesa
 from market import FarmerModel, MarketDivergence
 from market import model as model_module
 
@@ -603,23 +608,36 @@ def test_models_that_compare_equal_keep_ids_of_their_own():
 
 
 def test_objects_without_weak_references_are_held_and_counted():
-    import functools
-    import itertools
-
-    from agents.traders import _ModelIdCounters
-
     counters = _ModelIdCounters(functools.partial(itertools.count, 1))
     key = object()  # no weak references to a bare object
     assert [next(counters[key]), next(counters[key])] == [1, 2] and key in counters
 
 
-def test_another_kind_of_id_table_is_left_alone(monkeypatch):
-    from agents.traders import _release_models_held_by_mesa
+def test_a_counter_stored_while_another_is_made_is_the_one_both_get():
+    # Two threads giving a model its first agents: the second's lookup runs between the
+    # first's miss and its store (here from inside the first's factory call). Both must get
+    # the counter stored first, or the model would hand out an id twice.
+    inner = []
 
-    table = {}
-    monkeypatch.setattr(mesa.Agent, "_ids", table)
+    def factory():
+        if not inner:
+            inner.append(None)
+            inner.append(counters[model])  # the other thread's lookup, in between
+        return itertools.count(1)
+
+    counters = _ModelIdCounters(factory)
+    model = mesa.Model(rng=1)
+    assert counters[model] is inner[1] and counters[model] is inner[1]
+
+
+@pytest.mark.parametrize("table", [{}, None])
+def test_another_kind_of_id_table_or_none_is_left_alone(monkeypatch, table):
+    if table is None:  # Mesa 3.4.2 and 3.5 have no table
+        monkeypatch.delattr(mesa.Agent, "_ids")
+    else:
+        monkeypatch.setattr(mesa.Agent, "_ids", table)
     _release_models_held_by_mesa()
-    assert mesa.Agent.__dict__["_ids"] is table
+    assert mesa.Agent.__dict__.get("_ids") is table
 
 
 def test_models_made_before_the_package_is_imported_keep_their_counters():
@@ -638,9 +656,6 @@ import agents
 gc.collect()
 print(ref() is None, mesa.Agent(kept).unique_id)
 """
-    import subprocess
-    import sys
-
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=str(ROOT)).stdout.split()
     assert out in (["no", "table"], ["True", "4"])
