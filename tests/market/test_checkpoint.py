@@ -230,3 +230,7 @@ def test_a_run_left_by_its_with_block_is_closed_and_its_market_freed(tmp_path):
     resumed = FarmerModel.resume(tmp_path)  # still resumable, from its checkpoint
     assert resumed.steps == 1_000
     resumed.stream.close()
+    with Run.create(critical(), tmp_path / "plain", chunk_steps=500) as run:  # a plain exit
+        run.advance(500)
+        thread = run.collector._thread
+    assert not thread.is_alive() and run.collector._thread is None
