@@ -11,7 +11,10 @@ The plain Mesa model (:mod:`scenarios.bench.plain_mesa`) is the market as a Mesa
 write it: one agent per trader, ``agents.do("step")``, activity from ``model.random``. The
 ``floor`` rows time :mod:`scenarios.bench.engine_floor` on the same population: the draws of
 the active set and one pass that reads two fields and writes one of each active row, a floor
-under the compiled engine's step (:func:`floor_ratios`), measured in the same run.
+under the compiled engine's step (:func:`floor_ratios`), measured in the same run. The
+``floor_fill`` row (10^4 traders, whose book the cache holds) times the same floor whose pass
+books each active row's fill as well, the five fields the engine's fill writes: what the
+engine's step costs at least there, before its orders, sums, series and noise.
 
 Populations: half value investors, half trend followers with lags uniform on 1..100, activity
 p = 0.01, lambda = 1, sigma_eta = 0.1: the paper's critical population, c = 0.08 at N = 10^4.
@@ -54,12 +57,13 @@ FULL = [
     ("compiled", 1_000, 2_000_000), ("compiled", 10_000, 1_000_000),
     ("compiled", 100_000, 100_000), ("compiled", 1_000_000, 10_000),
     ("floor", 10_000, 1_000_000), ("floor", 1_000_000, 10_000),
+    ("floor_fill", 10_000, 1_000_000),
 ]
 QUICK = [
     ("plain_mesa", 1_000, 100), ("plain_mesa", 10_000, 10),
     ("agents", 1_000, 1_000), ("agents", 10_000, 200),
     ("compiled", 1_000, 100_000), ("compiled", 10_000, 50_000),
-    ("floor", 10_000, 50_000),
+    ("floor", 10_000, 50_000), ("floor_fill", 10_000, 50_000),
 ]
 
 
@@ -127,14 +131,15 @@ def _child(impl: str, n_traders: int, steps: int, repeats: int) -> dict:
         def advance(k):
             for _ in range(k):
                 model.step()
-    elif impl == "floor":
+    elif impl in ("floor", "floor_fill"):
         from .engine_floor import FloorMarket
 
         floor = FloorMarket(_market(n_traders, 1))
         build = time.perf_counter() - t0
+        fill = impl == "floor_fill"
 
         def advance(k):
-            floor.run(k)
+            floor.run(k, fill=fill)
     else:
         from market import MarketDivergence
 
@@ -236,6 +241,7 @@ def run(quick: bool = False, repeats: int = 3, echo: bool = True) -> dict:
     result = {
         "rows": rows,
         "floor_ratios": floor_ratios(rows),
+        "floor_fill_ratios": floor_ratios(rows, floor="floor_fill"),
         "compile": {"cold_first_step_s": cold["first_step_s"],
                     "cached_first_step_s": warm["first_step_s"]},
         "speedups": ratios,
@@ -265,12 +271,13 @@ def _ratio(rows: list, n: int, num: str, den: str, key: str) -> list:
              "repeats": min(a["repeats"], b["repeats"])}]
 
 
-def floor_ratios(rows: list) -> list:
+def floor_ratios(rows: list, floor: str = "floor") -> list:
     """The compiled engine's time per step over the floor kernel's
-    (:mod:`scenarios.bench.engine_floor`), at each size where both were timed: the ratio of
-    the medians, with the range over every pairing of their repeats."""
+    (:mod:`scenarios.bench.engine_floor`; ``floor="floor_fill"``: the floor that books the
+    fills), at each size where both were timed: the ratio of the medians, with the range over
+    every pairing of their repeats, under the key ``compiled_over_<floor>``."""
     return [r for n in sorted({r["traders"] for r in rows})
-            for r in _ratio(rows, n, "compiled", "floor", "compiled_over_floor")]
+            for r in _ratio(rows, n, "compiled", floor, f"compiled_over_{floor}")]
 
 
 def print_table(result: dict) -> None:
@@ -292,6 +299,9 @@ def print_table(result: dict) -> None:
     for f in result.get("floor_ratios", []):
         print(f" compiled engine at N={f['traders']:,}: {f['compiled_over_floor']:.2f}x the "
               f"floor kernel's time per step")
+    for f in result.get("floor_fill_ratios", []):
+        print(f" compiled engine at N={f['traders']:,}: {f['compiled_over_floor_fill']:.2f}x "
+              f"the time per step of the floor kernel that books the fills")
 
 
 def main(argv=None):

@@ -11,7 +11,14 @@ run of ``python run.py bench`` puts the engine and this floor side by side, on t
 machine at the same moment.
 
 It is a floor, not the same work: no orders' arithmetic, no sums, no price or value, no fills
-of holdings and cash, no series, no counts by kind, no prefetching. It runs on the trader
+of holdings and cash, no series, no counts by kind, no prefetching.
+
+With ``fill=True`` (the benchmark's ``floor_fill`` rows) the pass also books what the engine's
+fill of an active trader books (``market.kernels.book_fill``): the same stand-in order into
+its holdings, its cash (at a fixed price), its last order, its activations and its step. The
+draws, two fields read and the five of a fill written: at a book that the cache holds
+(10^4 traders) the engine cannot step for less, whatever its orders cost. At 10^6 traders it
+is no floor: without the engine's prefetching, its fills wait for memory. It runs on the trader
 book of a :class:`market.FarmerModel` of the benchmark's population (the engine's own rows,
 64 bytes each, aligned to a cache line) and draws from that model's generator, so that its
 active sets are those the engine's sampler would draw from the same state
@@ -23,22 +30,28 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from agents.book import CAPITAL, LAG, LAST_ORDER
+from agents.book import ACTIVATIONS, CAPITAL, CASH, HOLDINGS, LAG, LAST_ACTIVE_STEP, LAST_ORDER
 
 __all__ = ["FloorMarket", "floor_steps"]
 
 
+#: The fixed log price at which ``floor_steps(fill=True)`` books its fills.
+FILL_PRICE = 1.0
+
+
 @nb.njit(cache=True)
-def floor_steps(rng, rec, n_rows, rate, active, steps):
+def floor_steps(rng, rec, n_rows, rate, active, steps, fill=False):
     """``steps`` steps of the floor on the first ``n_rows`` rows of ``rec``.
 
     Each step draws the active set (rows in increasing order, into ``active``) with gaps
     ``int(rng.standard_exponential() * rate)``, as the compiled sampler draws one exact bin of
     consecutive rows, then writes ``capital * lag`` into the last order of each active row.
-    Returns the number of active traders drawn in all.
+    With ``fill``, it books that order as a fill instead, as ``market.kernels.book_fill`` at
+    the price :data:`FILL_PRICE`: holdings, cash, last order, one more activation and the
+    step (counted from 1 in each call). Returns the number of active traders drawn in all.
     """
     total = 0
-    for _ in range(steps):
+    for s in range(steps):
         k = 0
         pos = -1
         while True:
@@ -48,9 +61,20 @@ def floor_steps(rng, rec, n_rows, rate, active, steps):
             pos += 1 + int(skip)
             active[k] = pos
             k += 1
-        for j in range(k):
-            i = active[j]
-            rec[i, LAST_ORDER] = rec[i, CAPITAL] * rec[i, LAG]
+        if fill:
+            step = s + 1
+            for j in range(k):
+                i = active[j]
+                omega = rec[i, CAPITAL] * rec[i, LAG]
+                rec[i, HOLDINGS] += omega
+                rec[i, CASH] -= omega * FILL_PRICE
+                rec[i, LAST_ORDER] = omega
+                rec[i, ACTIVATIONS] += 1.0
+                rec[i, LAST_ACTIVE_STEP] = step
+        else:
+            for j in range(k):
+                i = active[j]
+                rec[i, LAST_ORDER] = rec[i, CAPITAL] * rec[i, LAG]
         total += k
     return total
 
@@ -73,7 +97,9 @@ class FloorMarket:
         self.rate = float(sampler.bin_rate[0])
         self.active = np.empty(max(1, model.trader_book.n), dtype=np.int64)
 
-    def run(self, steps: int) -> int:
-        """``steps`` steps; the number of active traders drawn in all."""
+    def run(self, steps: int, fill: bool = False) -> int:
+        """``steps`` steps (with ``fill``, booking each active row's fill); the number of
+        active traders drawn in all."""
         book = self.model.trader_book
-        return floor_steps(self.model.rng, book.rec, book.n, self.rate, self.active, steps)
+        return floor_steps(self.model.rng, book.rec, book.n, self.rate, self.active, steps,
+                           fill)

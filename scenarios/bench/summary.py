@@ -75,7 +75,7 @@ def _from(row: dict, key: str, scale: float = 1.0) -> tuple[float, float, float]
 
 
 #: Engines in the order the table shows them at each size: the baseline first.
-_ENGINES = ("plain_mesa", "python", "agents", "compiled", "floor")
+_ENGINES = ("plain_mesa", "python", "agents", "compiled", "floor", "floor_fill")
 
 
 def _engine_rows(result: dict) -> list[dict]:
@@ -102,6 +102,10 @@ def _engine_rows(result: dict) -> list[dict]:
     for f in result.get("floor_ratios", []):
         rows.append(_row("engine step, compiled over the floor kernel", f"N={f['traders']:,}",
                          _from(f, "compiled_over_floor"), "x", f.get("repeats", 1)))
+    for f in result.get("floor_fill_ratios", []):
+        rows.append(_row("engine step, compiled over the floor kernel with the fills",
+                         f"N={f['traders']:,}", _from(f, "compiled_over_floor_fill"), "x",
+                         f.get("repeats", 1)))
     c = result.get("compile")
     if c:
         rows.append(_row("compiled engine first step, new process", "empty numba cache",

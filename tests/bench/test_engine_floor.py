@@ -11,10 +11,11 @@ import copy
 import numpy as np
 import pytest
 
-from agents.book import CAPITAL, LAG, LAST_ORDER
+from agents.book import (ACTIVATIONS, CAPITAL, CASH, HOLDINGS, LAG, LAST_ACTIVE_STEP,
+                         LAST_ORDER)
 from market import FarmerModel
 from scenarios.bench import engine as bench_engine
-from scenarios.bench.engine_floor import FloorMarket, floor_steps
+from scenarios.bench.engine_floor import FILL_PRICE, FloorMarket, floor_steps
 from scenarios.bench.summary import summary_rows
 
 
@@ -61,6 +62,34 @@ def test_the_floor_writes_the_last_order_of_the_active_rows_only():
     assert (rec[others, LAST_ORDER] == -7.0).all()
 
 
+def test_the_floor_with_the_fills_books_each_active_rows_fill_and_no_other_row():
+    """``fill=True`` books, at each step, what ``market.kernels.book_fill`` books for an
+    active row (its order ``capital * lag`` at ``FILL_PRICE``), and draws the same sets."""
+    model = _model(activity=0.05)
+    book = model.trader_book
+    n = book.n
+    rec = book.rec
+    rec[:n, HOLDINGS] = 0.5
+    rec[:n, CASH] = -0.25
+    rec[:n, ACTIVATIONS] = 3.0
+    expected = rec[:n].copy()
+    reference = copy.deepcopy(model.rng)
+    sampler = model.sampler
+    for step in (1, 2, 3):
+        rows = _draw(sampler, reference)
+        omega = expected[rows, CAPITAL] * expected[rows, LAG]
+        expected[rows, HOLDINGS] += omega
+        expected[rows, CASH] -= omega * FILL_PRICE
+        expected[rows, LAST_ORDER] = omega
+        expected[rows, ACTIVATIONS] += 1.0
+        expected[rows, LAST_ACTIVE_STEP] = step
+    floor = FloorMarket(model)
+    drawn = floor.run(3, fill=True)
+    assert drawn > 0
+    np.testing.assert_array_equal(rec[:n], expected)
+    assert model.rng.bit_generator.state == reference.bit_generator.state
+
+
 def test_the_floor_counts_what_it_drew():
     model = _model(activity=0.05)
     floor = FloorMarket(model)
@@ -104,3 +133,20 @@ def test_the_benchmark_gives_the_compiled_engine_over_the_floor():
     what = [(t["what"], t["config"]) for t in table]
     assert ("engine step, floor (wall)", "N=1,000, 200 steps") in what
     assert ("engine step, compiled over the floor kernel", "N=1,000") in what
+
+
+def test_the_benchmark_gives_the_compiled_engine_over_the_floor_with_the_fills():
+    rows = [bench_engine._child("compiled", 1_000, 200, 3),
+            bench_engine._child("floor_fill", 1_000, 200, 3),
+            bench_engine._child("floor", 2_000, 200, 3)]
+    ratios = bench_engine.floor_ratios(rows, floor="floor_fill")
+    (r,) = ratios
+    compiled, floor = rows[0]["us_per_step_all"], rows[1]["us_per_step_all"]
+    assert r["traders"] == 1_000
+    assert r["compiled_over_floor_fill"] == pytest.approx(np.median(compiled) / np.median(floor))
+    assert bench_engine.floor_ratios(rows) == []  # no plain floor at 1,000
+    table = summary_rows({"engine": {"rows": rows, "speedups": [], "floor_ratios": [],
+                                     "floor_fill_ratios": ratios, "targets": {}}})
+    what = [(t["what"], t["config"]) for t in table]
+    assert ("engine step, floor_fill (wall)", "N=1,000, 200 steps") in what
+    assert ("engine step, compiled over the floor kernel with the fills", "N=1,000") in what
