@@ -12,9 +12,10 @@ write it: one agent per trader, ``agents.do("step")``, activity from ``model.ran
 ``floor`` rows time :mod:`scenarios.bench.engine_floor` on the same population: the draws of
 the active set and one pass that reads two fields and writes one of each active row, a floor
 under the compiled engine's step (:func:`floor_ratios`), measured in the same run. The
-``floor_fill`` row (10^4 traders, whose book the cache holds) times the same floor whose pass
-books each active row's fill as well, the five fields the engine's fill writes: what the
-engine's step costs at least there, before its orders, sums, series and noise.
+``floor_fill`` rows time the same floor whose pass books each active row's fill as well, the
+five fields the engine's fill writes (at 10^6 traders inside the draws, prefetched as the
+engine prefetches): what the engine's step costs at least, before its orders, sums, series
+and noise.
 
 Populations: half value investors, half trend followers with lags uniform on 1..100, activity
 p = 0.01, lambda = 1, sigma_eta = 0.1: the paper's critical population, c = 0.08 at N = 10^4.
@@ -57,7 +58,7 @@ FULL = [
     ("compiled", 1_000, 2_000_000), ("compiled", 10_000, 1_000_000),
     ("compiled", 100_000, 100_000), ("compiled", 1_000_000, 10_000),
     ("floor", 10_000, 1_000_000), ("floor", 1_000_000, 10_000),
-    ("floor_fill", 10_000, 1_000_000),
+    ("floor_fill", 10_000, 1_000_000), ("floor_fill", 1_000_000, 10_000),
 ]
 QUICK = [
     ("plain_mesa", 1_000, 100), ("plain_mesa", 10_000, 10),

@@ -15,10 +15,12 @@ of holdings and cash, no series, no counts by kind, no prefetching.
 
 With ``fill=True`` (the benchmark's ``floor_fill`` rows) the pass also books what the engine's
 fill of an active trader books (``market.kernels.book_fill``): the same stand-in order into
-its holdings, its cash (at a fixed price), its last order, its activations and its step. The
-draws, two fields read and the five of a fill written: at a book that the cache holds
-(10^4 traders) the engine cannot step for less, whatever its orders cost. At 10^6 traders it
-is no floor: without the engine's prefetching, its fills wait for memory. It runs on the trader
+its holdings, its cash (at a fixed price), its last order, its activations and its step: the
+draws, two fields read and the five of a fill written, each row visited once. On a book as
+large as the engine pipelines (``market.kernels.PIPELINE_MIN_MEMBERS`` rows), it prefetches
+each drawn row and books its fill inside the draws, at the engine's depth; the engine
+cannot, since its fills wait for the price that all the step's orders make. Either way the
+engine cannot step for less, whatever its orders, sums, series and noise cost. It runs on the trader
 book of a :class:`market.FarmerModel` of the benchmark's population (the engine's own rows,
 64 bytes each, aligned to a cache line) and draws from that model's generator, so that its
 active sets are those the engine's sampler would draw from the same state
@@ -31,6 +33,7 @@ import numba as nb
 import numpy as np
 
 from agents.book import ACTIVATIONS, CAPITAL, CASH, HOLDINGS, LAG, LAST_ACTIVE_STEP, LAST_ORDER
+from market.kernels import PIPELINE_DEPTH, PIPELINE_MIN_MEMBERS, prefetch_row
 
 __all__ = ["FloorMarket", "floor_steps"]
 
@@ -39,8 +42,19 @@ __all__ = ["FloorMarket", "floor_steps"]
 FILL_PRICE = 1.0
 
 
+@nb.njit(cache=True, inline="always")
+def _fill(rec, i, step):
+    """Book the stand-in order ``capital * lag`` of row ``i`` as a fill at ``step``."""
+    omega = rec[i, CAPITAL] * rec[i, LAG]
+    rec[i, HOLDINGS] += omega
+    rec[i, CASH] -= omega * FILL_PRICE
+    rec[i, LAST_ORDER] = omega
+    rec[i, ACTIVATIONS] += 1.0
+    rec[i, LAST_ACTIVE_STEP] = step
+
+
 @nb.njit(cache=True)
-def floor_steps(rng, rec, n_rows, rate, active, steps, fill=False):
+def floor_steps(rng, rec, n_rows, rate, active, steps, fill=False, depth=0):
     """``steps`` steps of the floor on the first ``n_rows`` rows of ``rec``.
 
     Each step draws the active set (rows in increasing order, into ``active``) with gaps
@@ -48,11 +62,17 @@ def floor_steps(rng, rec, n_rows, rate, active, steps, fill=False):
     consecutive rows, then writes ``capital * lag`` into the last order of each active row.
     With ``fill``, it books that order as a fill instead, as ``market.kernels.book_fill`` at
     the price :data:`FILL_PRICE`: holdings, cash, last order, one more activation and the
-    step (counted from 1 in each call). Returns the number of active traders drawn in all.
+    step (counted from 1 in each call); with a ``depth`` >= 1 as well, it prefetches each
+    drawn row and books its fill ``depth`` draws later, inside the draws, as the engine with
+    a depth computes its orders (``market.kernels.PIPELINE_DEPTH``), which a real fill, at
+    the price that those orders make, cannot do. Returns the number of active traders drawn
+    in all.
     """
     total = 0
     for s in range(steps):
+        step = s + 1
         k = 0
+        done = 0  # with a depth: the fills booked in the draws
         pos = -1
         while True:
             skip = rng.standard_exponential() * rate
@@ -61,16 +81,14 @@ def floor_steps(rng, rec, n_rows, rate, active, steps, fill=False):
             pos += 1 + int(skip)
             active[k] = pos
             k += 1
+            if fill and depth > 0:
+                prefetch_row(rec, pos)
+                if k - done > depth:
+                    _fill(rec, active[done], step)
+                    done += 1
         if fill:
-            step = s + 1
-            for j in range(k):
-                i = active[j]
-                omega = rec[i, CAPITAL] * rec[i, LAG]
-                rec[i, HOLDINGS] += omega
-                rec[i, CASH] -= omega * FILL_PRICE
-                rec[i, LAST_ORDER] = omega
-                rec[i, ACTIVATIONS] += 1.0
-                rec[i, LAST_ACTIVE_STEP] = step
+            for j in range(done, k):
+                _fill(rec, active[j], step)
         else:
             for j in range(k):
                 i = active[j]
@@ -98,8 +116,10 @@ class FloorMarket:
         self.active = np.empty(max(1, model.trader_book.n), dtype=np.int64)
 
     def run(self, steps: int, fill: bool = False) -> int:
-        """``steps`` steps (with ``fill``, booking each active row's fill); the number of
-        active traders drawn in all."""
+        """``steps`` steps (with ``fill``, booking each active row's fill, pipelined at the
+        engine's depth where the engine has one); the number of active traders drawn in
+        all."""
         book = self.model.trader_book
+        depth = PIPELINE_DEPTH if fill and book.n >= PIPELINE_MIN_MEMBERS else 0
         return floor_steps(self.model.rng, book.rec, book.n, self.rate, self.active, steps,
-                           fill)
+                           fill, depth)

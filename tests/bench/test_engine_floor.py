@@ -62,9 +62,11 @@ def test_the_floor_writes_the_last_order_of_the_active_rows_only():
     assert (rec[others, LAST_ORDER] == -7.0).all()
 
 
-def test_the_floor_with_the_fills_books_each_active_rows_fill_and_no_other_row():
+@pytest.mark.parametrize("depth", [0, 1, 3])
+def test_the_floor_with_the_fills_books_each_active_rows_fill_and_no_other_row(depth):
     """``fill=True`` books, at each step, what ``market.kernels.book_fill`` books for an
-    active row (its order ``capital * lag`` at ``FILL_PRICE``), and draws the same sets."""
+    active row (its order ``capital * lag`` at ``FILL_PRICE``), and draws the same sets,
+    with its fills booked after the draws (depth 0) or inside them (a depth)."""
     model = _model(activity=0.05)
     book = model.trader_book
     n = book.n
@@ -84,7 +86,7 @@ def test_the_floor_with_the_fills_books_each_active_rows_fill_and_no_other_row()
         expected[rows, ACTIVATIONS] += 1.0
         expected[rows, LAST_ACTIVE_STEP] = step
     floor = FloorMarket(model)
-    drawn = floor.run(3, fill=True)
+    drawn = floor_steps(model.rng, rec, n, floor.rate, floor.active, 3, True, depth)
     assert drawn > 0
     np.testing.assert_array_equal(rec[:n], expected)
     assert model.rng.bit_generator.state == reference.bit_generator.state
@@ -150,3 +152,26 @@ def test_the_benchmark_gives_the_compiled_engine_over_the_floor_with_the_fills()
     what = [(t["what"], t["config"]) for t in table]
     assert ("engine step, floor_fill (wall)", "N=1,000, 200 steps") in what
     assert ("engine step, compiled over the floor kernel with the fills", "N=1,000") in what
+
+
+def test_the_floor_with_the_fills_pipelines_where_the_engine_would(monkeypatch):
+    """``FloorMarket.run(fill=True)`` books its fills inside the draws, at the engine's depth,
+    on a book of at least ``PIPELINE_MIN_MEMBERS`` rows (lowered here), and the book is the
+    one that booking them after the draws gives."""
+    from scenarios.bench import engine_floor
+
+    calls = []
+    real = engine_floor.floor_steps
+
+    def spy(*args):
+        calls.append(args[-1])
+        return real(*args)
+
+    monkeypatch.setattr(engine_floor, "floor_steps", spy)
+    after, inside = _model(activity=0.05), _model(activity=0.05)
+    FloorMarket(after).run(5, fill=True)
+    monkeypatch.setattr(engine_floor, "PIPELINE_MIN_MEMBERS", inside.trader_book.n)
+    FloorMarket(inside).run(5, fill=True)
+    assert calls == [0, engine_floor.PIPELINE_DEPTH]
+    n = after.trader_book.n
+    np.testing.assert_array_equal(inside.trader_book.rec[:n], after.trader_book.rec[:n])
