@@ -198,14 +198,27 @@ def _release_models_held_by_mesa() -> None:
 _release_models_held_by_mesa()
 
 
+def _id_table():
+    """Mesa's per-model id counters, or None where the model counts its own ids.
+
+    The one place the package tells Mesa's two ways of numbering agents apart, by the
+    feature: up to Mesa 3.4.1, ``Agent._ids`` (a class-level table of counters, see
+    :class:`_ModelIdCounters`) and ``Agent.__init__`` draws an agent's id from it; from
+    Mesa 3.4.2, ``model.agent_id_counter`` and ``Model.register_agent`` assigns the id to
+    the agent it registers (and advances the counter). Both start at 1 and give ids in
+    creation order, so a market gets the same ids on either.
+    """
+    return getattr(mesa.Agent, "_ids", None)
+
+
 def new_unique_ids(model, n: int) -> np.ndarray:
     """The unique ids Mesa gives the next ``n`` agents of ``model``, in order.
 
-    Mesa up to 3.4 counts ids per model in ``Agent._ids`` and ``Agent.__init__`` draws them
-    (taken here); Mesa 3.5 counts them in ``model.agent_id_counter`` and ``register_agent``
-    assigns them (read here; the registration that follows advances the counter).
+    With Mesa's table (:func:`_id_table`) they are drawn from it here; where the model
+    counts, they are read here and the registration that follows (``register_agent``, or
+    :func:`register_many`) takes them.
     """
-    counters = getattr(mesa.Agent, "_ids", None)
+    counters = _id_table()
     if counters is not None:
         return np.fromiter(itertools.islice(counters[model], n), np.int64, count=n)
     start = int(model.agent_id_counter)
@@ -236,11 +249,14 @@ def register_many(model, cls: type, agents: list) -> None:
     if own is None:
         by_type[cls] = own = AgentSet([], random=model.random)
     own._agents.data.update(refs)
+    if agents and _id_table() is None:
+        # register_agent would have advanced the model's counter past each agent's id.
+        model.agent_id_counter = int(agents[-1].unique_id) + 1
 
 
 def next_unique_id(model) -> int:
     """The unique id Mesa would give the model's next agent (not consumed)."""
-    counters = getattr(mesa.Agent, "_ids", None)
+    counters = _id_table()
     if counters is not None:
         # itertools.count has no peek: take one and put a counter starting there back.
         value = next(counters[model])
@@ -251,7 +267,7 @@ def next_unique_id(model) -> int:
 
 def set_next_unique_id(model, value: int) -> None:
     """Make Mesa give ``value`` to the model's next agent (for a restored model)."""
-    counters = getattr(mesa.Agent, "_ids", None)
+    counters = _id_table()
     if counters is not None:
         counters[model] = itertools.count(int(value))
     else:
@@ -262,14 +278,20 @@ def register_rows(model, agents: list) -> None:
     """Register restored agents with Mesa in the order given (row order), as they first were.
 
     Mesa's registry and agent sets keep insertion order; a restored market must list its
-    traders in the order an uninterrupted run does, i.e. by row, whatever their class.
+    traders in the order an uninterrupted run does, i.e. by row, whatever their class. Each
+    agent keeps the id it carries (its book row's): where ``register_agent`` assigns ids
+    (:func:`_id_table`), the model's counter is set to that id before the call. The model's
+    counter is the caller's to set afterwards (:func:`set_next_unique_id`).
     """
     try:
         registry = model._agents
         by_type = model._agents_by_type
         everyone = model._all_agents._agents.data
     except AttributeError:
+        assigns = _id_table() is None
         for agent in agents:
+            if assigns:
+                model.agent_id_counter = int(agent.unique_id)
             model.register_agent(agent)
         return
     for agent in agents:
@@ -515,7 +537,7 @@ class Trader(mesa.Agent):
 
     @unique_id.setter
     def unique_id(self, value):
-        # Mesa >= 3.5's register_agent assigns the id: the one new_unique_ids already booked.
+        # From Mesa 3.4.2 register_agent assigns the id: the one new_unique_ids already booked.
         self._book.uid[self._row] = value
 
     @property

@@ -557,6 +557,32 @@ class _Walker(mesa.Agent):
     """A user's own Mesa agent, not a trader."""
 
 
+def test_ids_are_creation_order_from_1_and_a_restored_market_keeps_them():
+    # Mesa draws ids from Agent._ids up to 3.4.1 and counts them on the model (register_agent
+    # assigns them) from 3.4.2 (agents.traders._id_table): a market gets the same ids on both.
+    plain = mesa.Model(rng=1)
+    ValueInvestor.create_many(plain, 3, 0.1, 0.5)  # in bulk
+    TrendFollower.create_many(plain, 2, 0.1, 0.5, lag=2)
+    Contrarian(plain, 0.1, 0.5, lag=3)  # one at a time
+    _Walker(plain)
+    assert [a.unique_id for a in plain.agents] == [1, 2, 3, 4, 5, 6, 7]
+    model = FarmerModel(3, 2, capital=0.1, activity=0.3, lag=(1, 4), rng=2)
+    model.run(5)
+    model.traders[1].remove()  # a gap: a restored market must not close it
+    Contrarian(model, 0.1, 0.5, lag=3)
+    assert model.market_maker.unique_id == 1
+    assert [a.unique_id for a in model.agents] == [2, 4, 5, 6, 7]
+    restored = FarmerModel.from_state(*model.state())
+    assert restored.market_maker.unique_id == 1
+    assert [a.unique_id for a in restored.agents] == [2, 4, 5, 6, 7]
+    assert restored.trader_frame()["unique_id"].tolist() == [2, 4, 5, 6, 7]
+    # Both go on counting from the next id, a trader or a user's agent alike.
+    assert [Contrarian(m, 0.1, 0.5, lag=3).unique_id for m in (model, restored)] == [8, 8]
+    assert [_Walker(m).unique_id for m in (model, restored)] == [9, 9]
+    late = ValueInvestor.create_many(restored, 2, 0.1, 0.5)
+    assert [t.unique_id for t in late] == [10, 11] and _Walker(restored).unique_id == 12
+
+
 def _freed(make) -> bool:
     """Whether the model ``make()`` returns is gone once its caller drops it."""
     ref = weakref.ref(make())
@@ -632,10 +658,11 @@ def test_a_counter_stored_while_another_is_made_is_the_one_both_get():
 
 @pytest.mark.parametrize("table", [{}, None])
 def test_another_kind_of_id_table_or_none_is_left_alone(monkeypatch, table):
-    if table is None:  # Mesa 3.4.2 and 3.5 have no table
-        monkeypatch.delattr(mesa.Agent, "_ids")
+    # raising=False: from Mesa 3.4.2 there is no table to replace or delete.
+    if table is None:
+        monkeypatch.delattr(mesa.Agent, "_ids", raising=False)
     else:
-        monkeypatch.setattr(mesa.Agent, "_ids", table)
+        monkeypatch.setattr(mesa.Agent, "_ids", table, raising=False)
     _release_models_held_by_mesa()
     assert mesa.Agent.__dict__.get("_ids") is table
 
