@@ -22,7 +22,10 @@ collected for the model's traders (row order), not for the market maker, and onl
 ``agent_every`` steps and for the traders ``agent_select`` picks (all by default). A reporter
 that names one of :data:`VECTOR_FIELDS` is read for all the traders at once from the book;
 any other (a function, or another attribute) is called per trader. Records are keyed by the
-step after which they were taken, as Mesa keys them.
+step after which they were taken, as Mesa keys them. An attribute reporter gives None for a
+trader without the attribute (a value investor has no ``lag``), so that one reporter serves a
+mixed market; Mesa 3.3 does the same, Mesa 3.4.1 and later raise ``AttributeError``, and this
+collector gives None on every Mesa.
 """
 
 from __future__ import annotations
@@ -259,6 +262,18 @@ class SeriesCollector(mesa.DataCollector):
         # mesa.DataCollector.__init__ assigns an empty dict; the arrays are the storage.
         if value:
             raise AttributeError("SeriesCollector.model_vars is read-only")
+
+    def _new_agent_reporter(self, name, reporter):
+        """Mesa's, except that an attribute reporter gives None for a trader without it."""
+        if isinstance(reporter, str):
+            attribute = reporter
+
+            def attribute_reporter(agent):
+                return getattr(agent, attribute, None)
+
+            self.agent_reporters[name] = attribute_reporter
+        else:
+            super()._new_agent_reporter(name, reporter)
 
     def reserve(self, steps: int) -> None:
         """Make room for ``steps`` more rows without reallocating during a run."""

@@ -376,7 +376,8 @@ class FarmerModel(mesa.Model):
             Collected from the next step on, for the traders only (not the market maker); read
             them with ``model.datacollector.get_agent_vars_dataframe()``. Attribute names
             among :data:`market.collector.VECTOR_FIELDS` are read for all the traders at once
-            from the book.
+            from the book. An attribute reporter gives None for a trader without the
+            attribute (on every Mesa: Mesa's own raise from 3.4.1).
         every : int
             Record after the steps that are multiples of ``every`` (>= 1).
         select : callable or sequence of int, optional

@@ -492,7 +492,8 @@ def test_agent_reporters_with_a_period_and_a_subset_are_the_same_on_both_engines
                  "activations", "active", "order"):
         assert a[name].tolist() == a[f"{name}_each"].tolist()
         assert [type(v) for v in a[name]] == [type(v) for v in a[f"{name}_each"]]
-    # Value investors have no lag: Mesa's attribute reporters give None for a missing one.
+    # Value investors have no lag: an attribute reporter gives None for a missing one, on
+    # every Mesa (market.collector; Mesa's own raise from 3.4.1).
     kinds_lag = a[["kind", "lag"]]
     assert kinds_lag[kinds_lag["kind"] == "value"]["lag"].isna().all()
     assert (kinds_lag[kinds_lag["kind"] == "trend"]["lag"] >= 1).all()
