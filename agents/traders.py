@@ -131,10 +131,10 @@ def per_trader_values(name: str, value, n: int, check, lo: float, hi: float, wha
 class _ModelIdCounters:
     """Mesa's table of per-model id counters, each model held weakly and keyed by identity.
 
-    Mesa 3.3 keeps ``Agent._ids``, a ``defaultdict`` keyed by the model, as a class
-    attribute: it holds every model ever given an agent, with its agents, its book and its
-    series, for as long as the process lives (mesa/mesa#3179; Mesa 3.4.2 and 3.5 count on the
-    model itself). A process running 10^6-step markets of the paper's population one after another
+    Mesa 3.3 (up to 3.4.1) keeps ``Agent._ids``, a ``defaultdict`` keyed by the model, as a
+    class attribute: it holds every model ever given an agent, with its agents, its book and
+    its series, for as long as the process lives (mesa/mesa#3179; from Mesa 3.4.2 the model
+    counts its own ids). A process running 10^6-step markets of the paper's population one after another
     kept 81 MB more after each (``/proc/self/statm``, 2026-12-18).
 
     This table gives the same counters, created on first use with Mesa's own factory, and
@@ -182,12 +182,12 @@ class _ModelIdCounters:
 
 
 def _release_models_held_by_mesa() -> None:
-    """Put :class:`_ModelIdCounters` in place of Mesa's ``Agent._ids`` (Mesa 3.3).
+    """Put :class:`_ModelIdCounters` in place of Mesa's ``Agent._ids`` (Mesa 3.3 to 3.4.1).
 
     Done once, at import: every Mesa model in the process, ours or not, gets the same ids
     as before (models that compare equal now count apart: see :class:`_ModelIdCounters`) and
     is freed when its last other reference goes; the counters of models made before the
-    import are carried over. A Mesa without the table (3.4.2 and 3.5) or with another kind
+    import are carried over. A Mesa without the table (from 3.4.2) or with another kind
     of table is left as it is.
     """
     table = mesa.Agent.__dict__.get("_ids")

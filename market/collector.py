@@ -26,6 +26,11 @@ step after which they were taken, as Mesa keys them. An attribute reporter gives
 trader without the attribute (a value investor has no ``lag``), so that one reporter serves a
 mixed market; Mesa 3.3 does the same, Mesa 3.4.1 and later raise ``AttributeError``, and this
 collector gives None on every Mesa.
+
+From Mesa 3.4.1, ``mesa.batch_run`` finds the steps a collector holds in its
+``_collection_steps`` (a list Mesa's own ``collect`` appends to; left empty, every row would
+get the initial state): here it is every step from 0 to the last recorded, the steps
+``model_vars`` holds.
 """
 
 from __future__ import annotations
@@ -262,6 +267,17 @@ class SeriesCollector(mesa.DataCollector):
         # mesa.DataCollector.__init__ assigns an empty dict; the arrays are the storage.
         if value:
             raise AttributeError("SeriesCollector.model_vars is read-only")
+
+    @property
+    def _collection_steps(self) -> range:
+        """The steps :attr:`model_vars` holds, 0 to the last recorded (Mesa's name for it)."""
+        return range(self._n + 1)
+
+    @_collection_steps.setter
+    def _collection_steps(self, value):
+        # mesa.DataCollector.__init__ (3.4.1 and later) assigns an empty list.
+        if value:
+            raise AttributeError("SeriesCollector._collection_steps is read-only")
 
     def _new_agent_reporter(self, name, reporter):
         """Mesa's, except that an attribute reporter gives None for a trader without it."""

@@ -6,6 +6,7 @@ coefficients of an always-active market (section 2.5). Statistical checks use fi
 tolerances of a few standard errors computed from the simulated sample itself.
 """
 
+import inspect
 import math
 
 import mesa
@@ -684,6 +685,28 @@ def grid(**values):
     return dict(CROSSING, lag=[CROSSING["lag"]], **values)
 
 
+# Mesa's batch_run differs between releases in two ways this package cannot change
+# (docs/getting-started.md, "With Mesa's batch_run"): from Mesa 3.4 it takes the seeds itself
+# (batch_run(..., rng=seeds)) and sets every run's rng over the grid's; up to Mesa 3.4 it
+# runs max_steps + 1 steps and reports the one before the last it ran, from 3.5 max_steps
+# steps and the steps it finds recorded.
+BATCH_RUN_TAKES_SEEDS = "rng" in inspect.signature(mesa.batch_run).parameters
+MESA = tuple(int(part) for part in mesa.__version__.split(".")[:2])
+RUNS_ONE_STEP_MORE = MESA < (3, 5)
+
+
+def seeded(params, seeds):
+    """batch_run's grid and keywords that run ``seeds``, the way this Mesa takes them."""
+    if BATCH_RUN_TAKES_SEEDS:
+        return params, {"rng": seeds}
+    return dict(params, rng=seeds), {}
+
+
+def steps_run(max_steps):
+    """How many steps batch_run runs a market that does not diverge."""
+    return max_steps + 1 if RUNS_ONE_STEP_MORE else max_steps
+
+
 def rebuilt(row, keys):
     """The model of one batch_run row, built again from the row's own parameters and seed."""
     kwargs = {k: row[k] for k in keys}
@@ -692,33 +715,37 @@ def rebuilt(row, keys):
 
 
 def test_batch_run_over_the_critical_point_keeps_every_run_and_says_which_diverged():
-    params = grid(capital=CAPITALS, rng=[0, 1])
-    rows = mesa.batch_run(FarmerModel, params, iterations=1, max_steps=300,
-                          data_collection_period=-1, display_progress=False)
+    params, seeds = seeded(grid(capital=CAPITALS), [0, 1])
+    rows = mesa.batch_run(FarmerModel, params, max_steps=300, data_collection_period=-1,
+                          display_progress=False, **seeds)
     frame = pd.DataFrame(rows)
     assert len(frame) == len(CAPITALS) * 2  # one row per run: none lost
     assert set(frame["seed"]) == {0, 1}
     below, above = frame[frame["capital"] < 0.49], frame[frame["capital"] > 0.49]
     assert not below["diverged"].any() and below["divergence_step"].isna().all()
     assert above["diverged"].all() and (above["divergence_step"] < 300).all()
-    # A kept run stopped where it should: the last row is the step before the divergence, or
-    # the last of Mesa's max_steps + 1 steps; its numbers are those of the same model run alone.
+    # A kept run's row is the last step Mesa reports: up to Mesa 3.4 the step before the
+    # divergence, or the last but one of its max_steps + 1 steps; from 3.5 the divergence
+    # step, or the last of its max_steps. Its numbers are those of the same model run alone.
     for _, row in frame.iterrows():
         model = rebuilt(row, list(CROSSING) + ["capital"])
         if row["diverged"]:
             with pytest.raises(MarketDivergence) as info:
-                model.run(301)
-            assert info.value.step == row["divergence_step"] == row["Step"] + 1
+                model.run(steps_run(300))
+            step = info.value.step
+            assert step == row["divergence_step"]
+            assert row["Step"] == (step - 1 if RUNS_ONE_STEP_MORE else step)
         else:
-            model.run(301)
+            model.run(steps_run(300))
             assert row["Step"] == 300
         assert row["price"] == model.results().loc[row["Step"], "price"]
         assert row["active_trend"] == model.results().loc[row["Step"], "active_trend"]
 
 
 def test_batch_run_step_labels_agree_with_results_and_step_zero_is_the_initial_state():
-    rows = mesa.batch_run(FarmerModel, grid(capital=0.3, rng=5), max_steps=40,
-                          data_collection_period=10, display_progress=False)
+    params, seeds = seeded(grid(capital=0.3), 5)
+    rows = mesa.batch_run(FarmerModel, params, max_steps=40, data_collection_period=10,
+                          display_progress=False, **seeds)
     model = FarmerModel(**CROSSING, capital=0.3, rng=5)
     model.run(41)
     results = model.results()
@@ -727,6 +754,13 @@ def test_batch_run_step_labels_agree_with_results_and_step_zero_is_the_initial_s
     for row in rows[1:]:
         for name in COLUMNS:
             assert row[name] == results.loc[row["Step"], name]
+    # A period that does not divide the steps: up to Mesa 3.4 the step before the last run is
+    # added (40 of 41), from 3.5 only the multiples of 7 of the 40 steps are reported.
+    rows = mesa.batch_run(FarmerModel, params, max_steps=40, data_collection_period=7,
+                          display_progress=False, **seeds)
+    steps = [0, 7, 14, 21, 28, 35] + ([40] if RUNS_ONE_STEP_MORE else [])
+    assert [r["Step"] for r in rows] == steps
+    assert [r["price"] for r in rows[1:]] == results.loc[steps[1:], "price"].tolist()
     # model_vars, Mesa's view: entry s is the state after step s, entry 0 the initial state.
     vars_ = model.datacollector.model_vars
     assert len(vars_["price"]) == 42 and vars_["price"][0] == 0.0
@@ -736,27 +770,52 @@ def test_batch_run_step_labels_agree_with_results_and_step_zero_is_the_initial_s
     assert vars_["divergence_step"][41] is None
     with pytest.raises(IndexError):
         vars_["price"][42]
+    # The steps batch_run (from Mesa 3.4.1) finds recorded are those of model_vars.
+    assert model.datacollector._collection_steps == range(42)
 
 
 def test_a_run_without_a_seed_reports_the_seed_that_repeats_it():
-    rows = mesa.batch_run(FarmerModel, grid(capital=0.3), iterations=2, max_steps=50,
-                          display_progress=False)
+    params, seeds = seeded(grid(capital=0.3), [None, None])
+    rows = mesa.batch_run(FarmerModel, params, max_steps=50, display_progress=False, **seeds)
     seeds = [r["seed"] for r in rows]
     assert all(isinstance(s, int) for s in seeds) and seeds[0] != seeds[1]
     for row in rows:
         model = FarmerModel(**CROSSING, capital=0.3, rng=row["seed"])
-        model.run(51)
+        model.run(steps_run(50))
+        assert row["Step"] == 50
         assert model.results().loc[50, "price"] == row["price"]
     # A Generator has no seed to report.
     model = FarmerModel(2, 0, rng=np.random.default_rng(1))
     assert model.seed is None and model.datacollector.model_vars["seed"][0] is None
 
 
+def test_seeds_go_in_the_grid_on_mesa_3_3_and_to_batch_run_itself_from_3_4():
+    rows = mesa.batch_run(FarmerModel, grid(capital=0.3, rng=[7, 8]), max_steps=20,
+                          display_progress=False)
+    ran = sorted(r["seed"] for r in rows)
+    if BATCH_RUN_TAKES_SEEDS:
+        # Mesa sets every run's rng itself, None (a fresh seed) here: the grid's are not run,
+        # and the rows say which were.
+        assert len(set(ran)) == 2 and not set(ran) & {7, 8}
+        given = mesa.batch_run(FarmerModel, grid(capital=0.3), rng=[7, 8], max_steps=20,
+                               display_progress=False)
+        assert sorted(r["seed"] for r in given) == [7, 8]
+    else:
+        assert ran == [7, 8]
+        with pytest.raises(TypeError):
+            mesa.batch_run(FarmerModel, grid(capital=0.3), rng=[7, 8], max_steps=20,
+                           display_progress=False)
+    for row in rows:
+        model = FarmerModel(**CROSSING, capital=0.3, rng=row["seed"])
+        model.run(steps_run(20))
+        assert model.results().loc[row["Step"], "price"] == row["price"]
+
+
 def test_batch_run_collects_agent_reporters_given_to_the_constructor():
     reporters = {"holdings": "holdings", "kind": "kind"}
-    params = grid(capital=0.3, rng=2, agent_reporters=[reporters], agent_every=25)
+    params, seeds = seeded(grid(capital=0.3, agent_reporters=[reporters], agent_every=25), 2)
     rows = mesa.batch_run(FarmerModel, params, max_steps=50, data_collection_period=25,
-                          display_progress=False)
+                          display_progress=False, **seeds)
     frame = pd.DataFrame(rows)
     # Step 0 has no agent records (one model row), steps 25 and 50 one row per trader.
     assert frame.groupby("Step").size().to_dict() == {0: 1, 25: 40, 50: 40}
