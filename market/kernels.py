@@ -186,6 +186,15 @@ PIPELINE_DEPTH = 64
 #: The smallest number of sampler members for which ``FarmerModel`` gives :func:`run_market`
 #: a depth: below it the book is in the cache, and the order loop of its own is as fast.
 PIPELINE_MIN_MEMBERS = 1 << 16
+
+
+def pipeline_depth(n_members: int):
+    """The depth :func:`run_market` is given for a plan of ``n_members`` sampler members and
+    no declared strategies: :data:`PIPELINE_DEPTH` from :data:`PIPELINE_MIN_MEMBERS` on, None
+    below (both read at the call, so that a test can lower them)."""
+    return PIPELINE_DEPTH if n_members >= PIPELINE_MIN_MEMBERS else None
+
+
 #: With a depth, the fills of a step with at least this many sampled traders prefetch the row
 #: :data:`FILL_PREFETCH_AHEAD` fills ahead: 8192 rows are 512 KB, this development machine's
 #: L2 cache per core, beyond which the rows read in the order loop are no longer all there

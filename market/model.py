@@ -807,8 +807,8 @@ class FarmerModel(mesa.Model):
         ledger = self.capital_ledger
         run_market = market_kernel(book)
         # A large book without declared strategies: orders computed inside the sampling loop.
-        depth = (kernels.PIPELINE_DEPTH if run_market is kernels.run_market
-                 and sampler.members.size >= kernels.PIPELINE_MIN_MEMBERS else None)
+        depth = (kernels.pipeline_depth(sampler.members.size)
+                 if run_market is kernels.run_market else None)
         # The first chunk is sized from a guess of the cost of a step; later ones from the
         # measured cost of the previous chunk.
         chunk = max(1, int(CHUNK_SECONDS / (2e-7 + 3e-8 * expected)))

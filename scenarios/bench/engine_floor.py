@@ -20,11 +20,12 @@ draws, two fields read and the five of a fill written, each row visited once. On
 large as the engine pipelines (``market.kernels.PIPELINE_MIN_MEMBERS`` rows), it prefetches
 each drawn row and books its fill inside the draws, at the engine's depth; the engine
 cannot, since its fills wait for the price that all the step's orders make. Either way the
-engine cannot step for less, whatever its orders, sums, series and noise cost. It runs on the trader
-book of a :class:`market.FarmerModel` of the benchmark's population (the engine's own rows,
-64 bytes each, aligned to a cache line) and draws from that model's generator, so that its
-active sets are those the engine's sampler would draw from the same state
-(``tests/bench/test_engine_floor.py``).
+engine cannot step for less, whatever its orders, sums, series and noise cost.
+
+It runs on the trader book of a :class:`market.FarmerModel` of the benchmark's population
+(the engine's own rows, 64 bytes each, aligned to a cache line) and draws from that model's
+generator, so that its active sets are those the engine's sampler would draw from the same
+state (``tests/bench/test_engine_floor.py``).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import numba as nb
 import numpy as np
 
 from agents.book import ACTIVATIONS, CAPITAL, CASH, HOLDINGS, LAG, LAST_ACTIVE_STEP, LAST_ORDER
-from market.kernels import PIPELINE_DEPTH, PIPELINE_MIN_MEMBERS, prefetch_row
+from market.kernels import pipeline_depth, prefetch_row
 
 __all__ = ["FloorMarket", "floor_steps"]
 
@@ -44,7 +45,11 @@ FILL_PRICE = 1.0
 
 @nb.njit(cache=True, inline="always")
 def _fill(rec, i, step):
-    """Book the stand-in order ``capital * lag`` of row ``i`` as a fill at ``step``."""
+    """Book the stand-in order ``capital * lag`` of row ``i`` as a fill at ``step``: the
+    fields of ``market.kernels.book_fill``, restated rather than called, since numba's disk
+    cache of this file would keep a stale copy of a function of another file (the
+    ``market.kernels`` docstring, "Why one file"); ``tests/bench/test_engine_floor.py`` holds
+    the two equal."""
     omega = rec[i, CAPITAL] * rec[i, LAG]
     rec[i, HOLDINGS] += omega
     rec[i, CASH] -= omega * FILL_PRICE
@@ -120,6 +125,7 @@ class FloorMarket:
         engine's depth where the engine has one); the number of active traders drawn in
         all."""
         book = self.model.trader_book
-        depth = PIPELINE_DEPTH if fill and book.n >= PIPELINE_MIN_MEMBERS else 0
+        # The engine's depth for as many sampler members as the floor has rows.
+        depth = (pipeline_depth(book.n) or 0) if fill else 0
         return floor_steps(self.model.rng, book.rec, book.n, self.rate, self.active, steps,
                            fill, depth)

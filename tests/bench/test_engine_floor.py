@@ -11,8 +11,8 @@ import copy
 import numpy as np
 import pytest
 
-from agents.book import (ACTIVATIONS, CAPITAL, CASH, HOLDINGS, LAG, LAST_ACTIVE_STEP,
-                         LAST_ORDER)
+from agents.book import ACTIVATIONS, CAPITAL, CASH, HOLDINGS, LAG, LAST_ORDER
+from market.kernels import book_fill
 from market import FarmerModel
 from scenarios.bench import engine as bench_engine
 from scenarios.bench.engine_floor import FILL_PRICE, FloorMarket, floor_steps
@@ -64,9 +64,10 @@ def test_the_floor_writes_the_last_order_of_the_active_rows_only():
 
 @pytest.mark.parametrize("depth", [0, 1, 3])
 def test_the_floor_with_the_fills_books_each_active_rows_fill_and_no_other_row(depth):
-    """``fill=True`` books, at each step, what ``market.kernels.book_fill`` books for an
-    active row (its order ``capital * lag`` at ``FILL_PRICE``), and draws the same sets,
-    with its fills booked after the draws (depth 0) or inside them (a depth)."""
+    """``fill=True`` books, at each step, what ``market.kernels.book_fill`` (the engine's
+    fill, called here as the reference) books for an active row, its order ``capital * lag``
+    at ``FILL_PRICE``, and draws the same sets, with its fills booked after the draws
+    (depth 0) or inside them (a depth)."""
     model = _model(activity=0.05)
     book = model.trader_book
     n = book.n
@@ -79,12 +80,8 @@ def test_the_floor_with_the_fills_books_each_active_rows_fill_and_no_other_row(d
     sampler = model.sampler
     for step in (1, 2, 3):
         rows = _draw(sampler, reference)
-        omega = expected[rows, CAPITAL] * expected[rows, LAG]
-        expected[rows, HOLDINGS] += omega
-        expected[rows, CASH] -= omega * FILL_PRICE
-        expected[rows, LAST_ORDER] = omega
-        expected[rows, ACTIVATIONS] += 1.0
-        expected[rows, LAST_ACTIVE_STEP] = step
+        for i in rows:
+            book_fill(expected, i, expected[i, CAPITAL] * expected[i, LAG], FILL_PRICE, step)
     floor = FloorMarket(model)
     drawn = floor_steps(model.rng, rec, n, floor.rate, floor.active, 3, True, depth)
     assert drawn > 0
@@ -156,8 +153,10 @@ def test_the_benchmark_gives_the_compiled_engine_over_the_floor_with_the_fills()
 
 def test_the_floor_with_the_fills_pipelines_where_the_engine_would(monkeypatch):
     """``FloorMarket.run(fill=True)`` books its fills inside the draws, at the engine's depth,
-    on a book of at least ``PIPELINE_MIN_MEMBERS`` rows (lowered here), and the book is the
-    one that booking them after the draws gives."""
+    on a book of at least ``market.kernels.PIPELINE_MIN_MEMBERS`` rows (lowered here, as the
+    engine's tests lower it), and the book is the one that booking them after the draws
+    gives."""
+    from market import kernels
     from scenarios.bench import engine_floor
 
     calls = []
@@ -170,8 +169,8 @@ def test_the_floor_with_the_fills_pipelines_where_the_engine_would(monkeypatch):
     monkeypatch.setattr(engine_floor, "floor_steps", spy)
     after, inside = _model(activity=0.05), _model(activity=0.05)
     FloorMarket(after).run(5, fill=True)
-    monkeypatch.setattr(engine_floor, "PIPELINE_MIN_MEMBERS", inside.trader_book.n)
+    monkeypatch.setattr(kernels, "PIPELINE_MIN_MEMBERS", inside.trader_book.n)
     FloorMarket(inside).run(5, fill=True)
-    assert calls == [0, engine_floor.PIPELINE_DEPTH]
+    assert calls == [0, kernels.PIPELINE_DEPTH]
     n = after.trader_book.n
     np.testing.assert_array_equal(inside.trader_book.rec[:n], after.trader_book.rec[:n])
